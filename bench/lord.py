@@ -63,9 +63,9 @@ def inference(model_dir: str | None, n: int) -> dict:
         it = iter(obs * 3)
         out[f"act_ms_threads{threads}"] = 1e3 * _time(lambda u=user, it=it: u.act(next(it)), n)
         x = user.features(obs[0])
-        out[f"driver_batch1_ms_threads{threads}"] = 1e3 * _time(lambda u=user, x=x: u.probabilities(x), n)
+        out[f"driver_batch1_ms_threads{threads}"] = 1e3 * _time(lambda u=user, x=x: u.outputs(x), n)
         xb = np.repeat(x, 64, axis=0)
-        t = _time(lambda u=user, xb=xb: u.probabilities(xb), max(20, n // 10))
+        t = _time(lambda u=user, xb=xb: u.outputs(xb), max(20, n // 10))
         out[f"driver_batch64_ms_per_step_threads{threads}"] = 1e3 * t / 64
     torch.set_num_threads(1)
     out["act_vs_planner"] = out["act_ms_threads1"] / out["planner_act_ms"]

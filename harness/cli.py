@@ -32,6 +32,7 @@ EXTRA_COMMANDS: dict[str, str] = {
     "demos": "style_models.demos_cli:add",
     "check-arbiter": "harness.checks:add_cli",
     "train": "style_models.lord.cli:add",
+    "evaluate-style": "style_models.fidelity.cli:add",
 }
 
 

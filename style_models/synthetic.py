@@ -87,6 +87,13 @@ PERSONS: dict[str, Person] = {
     "noisy": Person(
         ("noisy",), {"noisy": {"p": 0.15}}, 0.05, "a component replaced at random 15% of the time"
     ),
+    "gentle_weaver": Person(
+        ("sinusoid",), {"sinusoid": {"amplitude": 0.3}}, 0.05, "the weaver's sinusoid at 60% of its amplitude"
+    ),
+    "quick_weaver": Person(
+        ("sinusoid",), {"sinusoid": {"amplitude": 0.5, "frequency": 0.25}}, 0.05,
+        "the weaver's sinusoid at 0.25 Hz instead of 0.16 Hz",
+    ),
     "shaky_weaver": Person(
         ("sinusoid", "tremor"),
         {

@@ -35,9 +35,12 @@ class LordConfig(BaseModel):
     history: int = Field(20, ge=2, description="control steps of history the driver sees")
     driver_hidden: int = Field(256, ge=8)
     driver_layers: int = Field(3, ge=1)
-    bins: int = Field(64, ge=2, description="bins of [-1, 1] per stick axis of the output head")
-    driver_epochs: int = Field(30, ge=1)
+    components: int = Field(8, ge=1, description="Gaussian components per stick axis of the output head")
+    driver_epochs: int = Field(60, ge=1)
     history_noise: float = Field(0.02, ge=0, description="std of the noise on history poses [m] / speeds")
+    joystick_noise: float = Field(0.0, ge=0, description="std of the noise on the history's deflections "
+                                  "(0.05 made every person hold the stick twice as often in the loop: "
+                                  "the hold class needs the exact previous deflection)")
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
     # ---- evaluation after training (in the pybullet loop, on held-out scenes)
     eval_seeds: int = Field(2, ge=0, description="seeds per held-out scene and person (0: no in-loop figures)")
@@ -49,7 +52,7 @@ class LordConfig(BaseModel):
     def tiny(cls, **kw: object) -> LordConfig:
         """A configuration that trains on a few short episodes in seconds (tests)."""
         base = dict(window=16, stride=2, style_dim=8, content_dim=8, gen_hidden=64, stage1_epochs=60,
-                    stage2_epochs=60, batch=64, history=10, driver_hidden=64, driver_layers=2, bins=32,
+                    stage2_epochs=60, batch=64, history=10, driver_hidden=64, driver_layers=2, components=4,
                     driver_epochs=80, eval_seeds=0, lr=2e-3)
         base.update(kw)
         return cls.model_validate(base)

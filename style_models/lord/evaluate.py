@@ -34,6 +34,7 @@ import numpy as np
 
 from style_models.demos import Demonstrations
 from style_models.lord import features as F
+from style_models.lord import head
 
 SINUSOID_PERSON = "weaver"
 
@@ -69,22 +70,21 @@ def teacher_forced(model: Any, card: dict[str, Any], demos: Demonstrations, spli
         if any(ep_y[e] == i for e in pooled)}
     dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
     x, prev, target = F.driver_samples(dw)
-    cls = torch.from_numpy(F.encode_deflection(target, prev, cfg.bins))
     xs = model.norm_driver(torch.from_numpy(x))
+    tt, pt = torch.from_numpy(target).double(), torch.from_numpy(prev).double()
     one, swap = {}, {}
     with torch.no_grad():
         for i, p in enumerate(persons):
             m = dw.y == i
             if not m.any():
                 continue
-            xi, ci = xs[m], cls[m]
+            xi, ti, pi = xs[m], tt[m], pt[m]
 
-            def nll(code: torch.Tensor, xi: torch.Tensor = xi, ci: torch.Tensor = ci,
-                    pi: np.ndarray = prev[m]) -> tuple[float, np.ndarray]:
-                logits = model.drive(xi, code.expand(len(xi), -1))
-                lp = torch.log_softmax(logits.double(), -1)
-                v = -lp.gather(-1, ci[..., None]).mean()
-                return float(v), F.expected_deflection(lp.exp().numpy(), pi, cfg.bins)
+            def nll(code: torch.Tensor, xi: torch.Tensor = xi, ti: torch.Tensor = ti,
+                    pi: torch.Tensor = pi) -> tuple[float, np.ndarray]:
+                out = model.drive(xi, code.expand(len(xi), -1)).double()
+                v = head.nll(out, ti, pi, cfg.components).mean()
+                return float(v), head.mean(out.numpy(), pi.numpy(), cfg.components)
 
             own, mean = nll(codes[i : i + 1])
             err = np.abs(mean - target[m]).mean(0)

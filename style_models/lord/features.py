@@ -20,9 +20,8 @@ seen at ``pose_{j-1}``: the plan of row ``j`` is frame ``j+1``'s, and the
 target (the deflection of step ``k``) is frame ``k+1``'s. A driver sample
 is therefore a padded window of ``H + 1`` frames.
 
-Output head: per stick axis, a categorical over ``1 + bins`` classes: hold
-the previous deflection exactly (what a laggy hand or a resting stick does),
-or one of ``bins`` equal bins of [-1, 1]; see :func:`decode_deflection`.
+The output head (hold, or a censored Gaussian mixture per stick axis) is
+``style_models.lord.head``.
 """
 
 from __future__ import annotations
@@ -36,6 +35,7 @@ NOW = 2 * 10 + 2 * 8 + 5
 #: Columns of a history row that carry pose (noised in training) and speeds.
 POSE_COLS = (0, 1)
 SPEED_COLS = (4, 5)
+JOY_COLS = (6, 7)
 
 
 def driver_width(history: int) -> int:
@@ -110,50 +110,6 @@ def driver_samples(windows: object, idx: np.ndarray | None = None) -> tuple[np.n
         goal,
     )
     return x, f["joystick"][ix[:, -2]].astype(np.float32), f["joystick"][ix[:, -1]].astype(np.float32)
-
-
-# --------------------------------------------------------------------------- output head
-
-
-def n_classes(bins: int) -> int:
-    """Classes per stick axis: hold the previous deflection, or one of ``bins`` bins of [-1, 1]."""
-    return 1 + bins
-
-
-def encode_deflection(target: np.ndarray, prev: np.ndarray, bins: int) -> np.ndarray:
-    """Class (int64, same shape) of each deflection ``target`` given the previous one ``prev``.
-
-    Class 0 is "held exactly" (what a laggy hand or a resting stick does);
-    class ``1 + b`` is bin ``b`` of ``bins`` equal bins over [-1, 1].
-    """
-    t = np.clip(np.asarray(target, dtype=np.float64), -1.0, 1.0)
-    b = np.minimum(bins - 1, np.floor((t + 1.0) / 2.0 * bins)).astype(np.int64)
-    return np.where(np.abs(t - np.asarray(prev)) < 1e-9, 0, 1 + b)
-
-
-def bin_edges(bins: int) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper deflection of each bin, each (bins,)."""
-    e = np.linspace(-1.0, 1.0, bins + 1)
-    return e[:-1], e[1:]
-
-
-def decode_deflection(cls: np.ndarray, prev: np.ndarray, bins: int) -> np.ndarray:
-    """The deflection for sampled classes: the least change from ``prev`` that lies in the bin.
-
-    A person whose distribution stays in one bin keeps a steady hand (no
-    noise is added inside a bin); a draw into another bin moves to its
-    nearest edge. Class 0 holds ``prev``.
-    """
-    lo, hi = bin_edges(bins)
-    k = np.maximum(np.asarray(cls) - 1, 0)
-    moved = np.clip(prev, lo[k], hi[k])
-    return np.where(np.asarray(cls) == 0, prev, moved)
-
-
-def expected_deflection(p: np.ndarray, prev: np.ndarray, bins: int) -> np.ndarray:
-    """Mean deflection (..., ) under class probabilities ``p`` (..., 1 + bins) (bins at their centres)."""
-    lo, hi = bin_edges(bins)
-    return p[..., 0] * prev + (p[..., 1:] * (0.5 * (lo + hi))).sum(-1)
 
 
 # --------------------------------------------------------------------------- style-space windows

@@ -10,7 +10,8 @@ import torch
 from torch import nn
 
 from style_models.lord.config import LordConfig
-from style_models.lord.features import WINDOW_FEATURES, driver_width, n_classes
+from style_models.lord import head as H
+from style_models.lord.features import WINDOW_FEATURES, driver_width
 
 
 class Modulated(nn.Module):
@@ -68,9 +69,9 @@ class Encoder(nn.Module):
 
 
 class Driver(nn.Module):
-    """Style code plus what the user sees -> logits of the next deflection of each stick axis.
+    """Style code plus what the user sees -> the distribution of the next deflection of each stick axis.
 
-    Returns (B, 2, 1 + bins): one categorical per axis (``features`` module docstring).
+    Returns (B, 2, 2 + 3 M): the raw outputs of ``style_models.lord.head`` per axis.
     """
 
     def __init__(self, cfg: LordConfig) -> None:
@@ -80,11 +81,11 @@ class Driver(nn.Module):
         self.layers = nn.ModuleList(
             [Modulated(h, h, cfg.style_dim) for _ in range(cfg.driver_layers)]
         )
-        self.head = nn.Linear(h, 2 * n_classes(cfg.bins))
-        self.nc = n_classes(cfg.bins)
+        self.nc = H.width(cfg.components)
+        self.head = nn.Linear(h, 2 * self.nc)
 
     def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """(B, width) and (B, style_dim) -> (B, 2, classes)."""
+        """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
         h = torch.nn.functional.silu(self.inp(torch.cat([x, style], dim=-1)))
         for layer in self.layers:
             h = h + layer(h, style)
@@ -129,7 +130,7 @@ class LordModel(nn.Module):
         return out
 
     def drive(self, xn: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """Driver logits (B, 2, classes) for standardised inputs and style codes, codes scaled to unit spread."""
+        """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread."""
         return self.driver(xn, style / self.style_sd)
 
     def norm_driver(self, x: torch.Tensor) -> torch.Tensor:

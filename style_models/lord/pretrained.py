@@ -3,10 +3,12 @@
     python -m style_models.lord.pretrained                     # record the persons, then train
     python -m style_models.lord.pretrained --demos data/lord-persons   # reuse a recording
 
-It records the eight built-in synthetic persons on 40 scenes each (10 held
-out; seed 1, about 15 min on one core), trains on six of them (``none``,
+It records eleven built-in synthetic persons on 40 scenes each (10 held
+out; seed 1, about 6 min with two jobs), trains on six of them (``none``,
 ``sinusoid``, ``tremor``, ``drift``, ``slow``, ``laggy`` styles) and keeps
-``spastic`` and ``noisy`` unseen for the few-shot figure (K = 3).
+five unseen for the few-shot figure (K = 3): ``gentle_weaver`` (another
+amplitude), ``quick_weaver`` (another frequency), ``shaky_weaver`` (a
+composition), and ``spastic`` and ``noisy`` (styles the model never saw).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 from pathlib import Path
 
 PERSONS = ["steady", "weaver", "tremor", "veer", "cautious", "laggy"]
-UNSEEN = ["spastic", "noisy"]
+UNSEEN = ["gentle_weaver", "quick_weaver", "shaky_weaver", "spastic", "noisy"]
 SCENES = 40
 SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).

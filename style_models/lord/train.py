@@ -27,13 +27,14 @@ from style_models.demos import Demonstrations
 from style_models.lord.checkpoint import save_model, write_json
 from style_models.lord.config import LordConfig
 from style_models.lord.features import (
+    JOY_COLS,
     POSE_COLS,
     ROW,
     SPEED_COLS,
     driver_samples,
-    encode_deflection,
     style_windows,
 )
+from style_models.lord.head import nll as head_nll
 
 STATE_PT = "train_state.pt"
 STATE_JSON = "train_state.json"
@@ -46,7 +47,8 @@ class Data:
     Attributes:
         persons: training labels, in code order.
         windows: (n, X, 26) style-space windows (raw); ``wy`` (n,) person index.
-        x: (m, width) driver inputs (raw); ``cls`` (m, 2) deflection classes; ``xy`` (m,) person.
+        x: (m, width) driver inputs (raw); ``prev``, ``target`` (m, 2) the deflections of the step
+            before and of the step; ``xy`` (m,) person.
     """
 
     def __init__(self, demos: Demonstrations, cfg: LordConfig, split: str | None = "train") -> None:
@@ -72,7 +74,6 @@ class Data:
         self.x = torch.from_numpy(x)
         self.prev = torch.from_numpy(prev)
         self.target = torch.from_numpy(target)
-        self.cls = torch.from_numpy(encode_deflection(target, prev, cfg.bins))
         self.xy = torch.from_numpy(dw.y)
         self.x_episode = dw.episode
 
@@ -292,13 +293,14 @@ class Trainer:
         return {"recon": sums[0], "style": sums[1], "content": sums[2]}
 
     def epoch_driver(self) -> dict[str, float]:
-        """Cross-entropy of the observed deflection class of each stick axis, with noise on the history."""
+        """Negative log-likelihood of each stick axis's observed deflection, with noise on the history."""
         import torch
 
         m, c, d = self.model, self.cfg, self.data
         H = c.history
         cols = np.array([j * ROW + k for j in range(H) for k in (*POSE_COLS, *SPEED_COLS)])
         cols_t = torch.from_numpy(cols)
+        jcols = torch.from_numpy(np.array([j * ROW + k for j in range(H) for k in JOY_COLS]))
         styles = m.styles.detach()
         spread = float(styles.std()) if len(styles) > 1 else 1.0
         m.style_sd.fill_(max(spread, 1e-6))
@@ -306,10 +308,11 @@ class Trainer:
         for idx in self._batches(len(d.x)):
             x = d.x[idx].clone()
             x[:, cols_t] += c.history_noise * torch.randn((len(idx), len(cols)), generator=self.gen)
+            x[:, jcols] += c.joystick_noise * torch.randn((len(idx), len(jcols)), generator=self.gen)
             s = styles[d.xy[idx]]
             s = s + c.code_noise * spread * torch.randn(s.shape, generator=self.gen)
-            logits = m.drive(m.norm_driver(x), s)
-            loss = torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), d.cls[idx].reshape(-1))
+            out = m.drive(m.norm_driver(x), s)
+            loss = head_nll(out, d.target[idx], d.prev[idx], c.components).mean()
             self.opt.zero_grad()
             loss.backward()
             self.opt.step()

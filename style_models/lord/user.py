@@ -33,6 +33,7 @@ from harness.errors import ConfigError, DataError
 from harness.scenario import Scenario
 from harness.types import Command, Observation
 from style_models.lord import features as F
+from style_models.lord import head
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "pretrained"
 
@@ -150,7 +151,6 @@ class LordUser:
         self.label = label
         self.temperature = float(temperature)
         self._style = torch.from_numpy(self.code)[None]
-        self._bins = self.cfg.bins
         self.faults: list[tuple[int, str]] = []
         self.rng = np.random.default_rng(0)
         self._hist = _History(self.cfg.history)
@@ -173,28 +173,24 @@ class LordUser:
             np.asarray(obs.preview, dtype=float)[None], np.asarray(obs.goal, dtype=float)[None],
         )
 
-    def probabilities(self, x: np.ndarray, style: Any = None) -> np.ndarray:
-        """Class probabilities (B, 2, classes) for driver inputs (B, width)."""
+    def outputs(self, x: np.ndarray, style: Any = None) -> np.ndarray:
+        """The head's raw outputs (B, 2, 2 + 3 M) for driver inputs (B, width) (``style_models.lord.head``)."""
         import torch
 
         with torch.no_grad():
             s = self._style if style is None else style
             xt = torch.from_numpy(x)
-            logits = self.model.drive(self.model.norm_driver(xt), s.expand(len(x), -1)) / self.temperature
-            return torch.softmax(logits.double(), dim=-1).numpy()
+            return self.model.drive(self.model.norm_driver(xt), s.expand(len(x), -1)).double().numpy()
 
     def act(self, obs: Observation) -> Command:
         """Sample this step's deflection and return the command (``info``: ``jx, jy``)."""
         if not _finite(obs.pose, obs.velocity, obs.plan, obs.preview, obs.goal):
             return self._fault(obs, "non-finite observation")
         x = self.features(obs)
-        p = self.probabilities(x)[0]
-        if not _finite(p):
+        out = self.outputs(x)[0]
+        if not _finite(out):
             return self._fault(obs, "non-finite network output")
-        r = self.rng.random(2)
-        cls = np.array([min(int(np.searchsorted(np.cumsum(p[a]), r[a] * p[a].sum())), p.shape[1] - 1)
-                        for a in range(2)])
-        j = np.clip(F.decode_deflection(cls, self._hist.last_joy, self._bins), -1.0, 1.0)
+        j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature)
         return self._command(obs, j)
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -283,7 +279,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     """
     import torch
 
-    from style_models.lord.features import driver_samples, encode_deflection, style_windows
+    from style_models.lord.features import driver_samples, style_windows
 
     cfg = model.cfg
     train = np.flatnonzero(demos.split == "train")
@@ -301,7 +297,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
     x, prev, target = driver_samples(dw)
     xs = model.norm_driver(torch.from_numpy(x))
-    cls = torch.from_numpy(encode_deflection(target, prev, cfg.bins))
+    tt, pt = torch.from_numpy(target), torch.from_numpy(prev)
     g = torch.Generator().manual_seed(seed)
     code = torch.nn.Parameter(pooled.clone())
     with torch.no_grad():
@@ -315,8 +311,8 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
             i = torch.randint(0, len(wins), (min(256, len(wins)),), generator=g)
             j = torch.randint(0, len(xs), (min(512, len(xs)),), generator=g)
             rec = torch.nn.functional.mse_loss(model.generator(code.expand(len(i), -1), content[i]), wins[i])
-            logits = model.drive(xs[j], code.expand(len(j), -1))
-            nll = torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), cls[j].reshape(-1))
+            out = model.drive(xs[j], code.expand(len(j), -1))
+            nll = head.nll(out, tt[j], pt[j], cfg.components).mean()
             loss = rec + nll + cfg.content_l2 * (content[i] ** 2).sum(1).mean()
             opt.zero_grad()
             loss.backward()

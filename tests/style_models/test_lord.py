@@ -82,21 +82,46 @@ def test_paper_window_matches_the_dataset_windows(demos_dir):
     np.testing.assert_allclose(got, ref, atol=1e-5)
 
 
-def test_deflection_classes_hold_or_bin():
-    bins = 8
-    prev = np.array([0.3, 0.3, -1.0, 0.0, 0.99])
-    target = np.array([0.3, 0.31, 1.0, -0.6, 0.99])
-    cls = F.encode_deflection(target, prev, bins)
-    assert cls[0] == 0 and cls[4] == 0  # held exactly
-    lo, hi = F.bin_edges(bins)
-    for c, t in zip(cls[[1, 2, 3]], target[[1, 2, 3]], strict=True):
-        assert lo[c - 1] <= t <= hi[c - 1]
-    back = F.decode_deflection(cls, prev, bins)
-    assert back[0] == 0.3 and back[1] == 0.3  # same bin as before: a steady hand, no added noise
-    assert back[2] == lo[bins - 1] and back[3] == hi[cls[3] - 1]  # the nearest edge of a new bin
-    p = np.zeros((5, bins + 1))
-    p[np.arange(5), cls] = 1.0
-    assert np.allclose(F.expected_deflection(p, prev, bins)[[0, 4]], prev[[0, 4]])
+def test_head_likelihood_holds_releases_censors_and_samples_what_it_scores():
+    import torch
+
+    from style_models.lord import head
+
+    M = 2
+    prev = np.array([[0.3, 0.3], [0.2, 0.9]])
+    # per axis: logits (hold, release, two components), component means, raw scales
+    out = np.zeros((2, 2, head.width(M)))
+    logits = np.array([0.0, -1.0, 2.0, -2.0])
+    out[..., :4] = logits
+    out[..., 4:6] = np.arctanh((prev[..., None] + np.array([0.1, -0.5])) / head.MU_RANGE)
+    out[..., 6:8] = -8.0  # sigma ~ SIGMA_MIN
+    P = np.exp(logits) / np.exp(logits).sum()
+    t = torch.from_numpy
+    nll = head.nll(t(out), t(prev), t(prev), M).numpy()
+    np.testing.assert_allclose(nll, -np.log(P[0]), rtol=1e-6)  # held exactly: the hold class
+    released = head.nll(t(out), t(np.zeros((2, 2))), t(prev), M).numpy()
+    np.testing.assert_allclose(released, -np.log(P[1]), rtol=1e-6)  # let go: the release class
+    moved = prev + 0.1  # at component 1's mean: its density is very high
+    assert np.all(head.nll(t(out), t(moved), t(prev), M).numpy() < nll)
+    far = prev + 0.05  # 0.05 from component 1's mean at sigma ~2e-3: very unlikely
+    assert np.all(head.nll(t(out), t(far), t(prev), M).numpy() > nll + 100)
+    # at the stop of the stick: the mass beyond +1 (component 1 centred at 1.0 -> half of it)
+    edge = head.nll(t(out[1:, 1:]), t(np.array([[1.0]])), t(np.array([[0.9]])), M).item()
+    assert edge == pytest.approx(-np.log(P[2] * 0.5), rel=1e-3)
+    # sampling: the same generator state gives the same draw; the shares follow the classes
+    a = head.sample(out[0], prev[0], np.random.default_rng(3), M)
+    b = head.sample(out[0], prev[0], np.random.default_rng(3), M)
+    assert np.array_equal(a, b)
+    rng = np.random.default_rng(0)
+    draws = np.array([head.sample(out[0], prev[0], rng, M) for _ in range(4000)])
+    assert np.all(np.abs(draws) <= 1.0)
+    assert np.mean(draws[:, 0] == prev[0, 0]) == pytest.approx(P[0], abs=0.03)
+    assert np.mean(draws[:, 0] == 0.0) == pytest.approx(P[1], abs=0.03)
+    assert np.mean(np.abs(draws[:, 0] - 0.4) < 0.01) == pytest.approx(P[2], abs=0.03)
+    np.testing.assert_allclose(head.mean(out, prev, M)[0], draws.mean(0), atol=0.03)
+    # a hotter head spreads the draws, a colder one concentrates them
+    cold = np.array([head.sample(out[0], prev[0], rng, M, temperature=0.1) for _ in range(500)])
+    assert np.mean(np.abs(cold[:, 0] - 0.4) < 0.01) > 0.95
 
 
 # --------------------------------------------------------------------------- training
@@ -221,51 +246,64 @@ def test_a_damaged_checkpoint_fails_with_a_clear_message(trained, tmp_path, dama
 # --------------------------------------------------------------------------- in the loop
 
 
-def separation(model, card, code_a, code_b, seconds=20.0) -> float:
-    """How far apart two codes' rollouts are, in units of one code's seed-to-seed spread.
+def in_loop(specs, seeds=(0, 1), n_scenes=3):
+    """Episodes of each ``(spec, params)`` on the first train scenes of ``demos_dir``, in pybullet."""
+    from style_models.recording import draw_scenes, generate
 
-    Each rollout is summarised by its turn-rate wobble, lateral offset and mean speed; the
-    figure is the distance of the two codes' means over the largest within-code spread.
+    scenes = [s for s in draw_scenes(["open_room"], 8, seed=0, n_test=1, nominal=False, distance=(3.0, 6.0))
+              if s.split == "train"][:n_scenes]
+    out: dict[str, list] = {}
+    for seed in seeds:
+        for spec, params in specs:
+            d = generate([(spec, params)], scenes, seed=seed)
+            out.setdefault(f"{spec}{sorted(params.items())}", []).extend(d.episodes())
+    return list(out.values())
+
+
+def wobble(e) -> float:
+    """RMS of the executed turn rate [rad/s] of a recorded episode."""
+    return float(np.sqrt(np.mean(e.velocity[:, 1] ** 2)))
+
+
+def weaves_more(model_dir) -> tuple[bool, float, int]:
+    """Does ``lord:weaver`` turn more than ``lord:steady`` on the same scenes and seeds?
+
+    Returns (verdict, ratio of mean wobbles, pairs where the weaver's is larger of 6).
     """
-    def summary(code, seed):
-        r = rollout(LordUser(model, card, code), seed=seed, seconds=seconds)
-        return np.array([turn_wobble(r), lateral_rms(r), float(np.mean(r["cmd"][:, 0]))])
-
-    a = np.stack([summary(code_a, s) for s in (0, 1, 2)])
-    b = np.stack([summary(code_b, s) for s in (0, 1, 2)])
-    scale = np.maximum(np.maximum(a.std(0), b.std(0)), 0.02)
-    return float(np.max(np.abs(a.mean(0) - b.mean(0)) / scale))
+    steady, weaver = in_loop([("lord:steady", {"model": str(model_dir)}), ("lord:weaver", {"model": str(model_dir)})])
+    a = np.array([wobble(e) for e in steady])
+    b = np.array([wobble(e) for e in weaver])
+    ratio, wins = float(b.mean() / a.mean()), int(np.sum(b > a))
+    return ratio > 1.5 and wins >= len(a) - 1, ratio, wins
 
 
-def test_two_persons_give_clearly_different_rollouts_and_not_without_their_codes(trained):
-    _, model, card = trained
-    steady = person_code(model, card, "steady", "t")
-    weaver = person_code(model, card, "weaver", "t")
-    sep = separation(model, card, steady, weaver)
-    assert sep > 3.0, f"steady and weaver rollouts are only {sep:.1f} spreads apart"
-    # broken models: one code for both persons (zeroed, or the same person twice) fail the same check
-    zero = separation(model, card, np.zeros_like(steady), np.zeros_like(weaver))
-    same = separation(model, card, steady, steady.copy())
-    assert zero <= 3.0 and same <= 3.0, (zero, same)
+def test_two_persons_give_clearly_different_rollouts_and_not_without_their_codes(trained, tmp_path):
+    """In pybullet, on the scenes it learned from: the weaver's code weaves, the steady one's does not."""
+    from style_models.lord.checkpoint import save_model
+
+    out, model, card = trained
+    ok, ratio, wins = weaves_more(out)
+    assert ok, f"lord:weaver turns only {ratio:.2f}x as much as lord:steady ({wins} of 6 pairs)"
+    # a broken model (every person's code zeroed) fails the same check
+    broken = load_model(out)[0]
+    with torch.no_grad():
+        broken.styles.zero_()
+    save_model(broken, card, tmp_path)
+    ok, ratio, wins = weaves_more(tmp_path)
+    assert not ok and ratio < 1.5, (ratio, wins)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known shortfall of the hold-or-bin output head (issue 4 open): a draw in the bin the "
-    "stick is already in holds it still, so the tremor person's step-to-step deflection change "
-    "comes out at ~0.11 against the synthetic 0.28 (2.6x short) on this tiny configuration",
-)
 def test_sampled_driver_reproduces_a_random_styles_command_variance(trained):
-    _, model, card = trained
-    code = person_code(model, card, "tremor", "t")
+    """The tremor person's step-to-step deflection change survives because the head is sampled."""
+    out = str(trained[0])
 
-    def jitter(r) -> float:
-        return float(np.std(np.diff(r["j"], axis=0)))
+    def jitter(eps) -> float:
+        return float(np.mean([np.std(np.diff(e.joystick, axis=0)) for e in eps]))
 
-    syn = np.mean([jitter(rollout(make_user("synthetic:person=tremor"), seed=s)) for s in (0, 1)])
-    lord = np.mean([jitter(rollout(LordUser(model, card, code), seed=s)) for s in (0, 1)])
-    cold = np.mean([jitter(rollout(LordUser(model, card, code, temperature=0.05), seed=s)) for s in (0, 1)])
-    # within a factor of 2 of the synthetic tremor's step-to-step deflection change
+    syn, lord, cold = (jitter(e) for e in in_loop([
+        ("synthetic:person=tremor", {}), ("lord:tremor", {"model": out}),
+        ("lord:tremor", {"model": out, "temperature": 0.05})]))
+    # within a factor of 2 of the synthetic tremor's
     assert 0.5 < lord / syn < 2.0, (lord, syn)
     # and the sampling is what gives it: a nearly deterministic head loses most of it
     assert cold < 0.5 * syn, (cold, syn)

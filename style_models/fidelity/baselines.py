@@ -1,0 +1,602 @@
+"""The baselines LORD is compared with: conditional behaviour cloning and a conditional VAE.
+
+Both use a driver of the same capacity as the LORD model they are compared
+with (its card's ``history``, ``driver_hidden``, ``driver_layers`` and
+``components``), the same inputs (the history in the last-known-pose frame,
+the plan, the preview and the goal: ``style_models.lord.features``) and the
+same sampled output head (``style_models.lord.head``: per stick axis, hold,
+release or a censored Gaussian mixture); only the conditioning differs:
+
+``bc``
+    a one-hot person label instead of a style code. A new person gets the
+    trained label under which the driver's likelihood of their K
+    demonstrations' commands is highest (nearest label by likelihood): it
+    cannot represent anyone new.
+``cvae``
+    an encoder over windows of a demonstration (the canonical window of
+    ``style_models.windows`` with the stick and the executed speeds) gives a
+    Gaussian latent (size = the style code's); the driver is conditioned on
+    a sample of it, trained with the likelihood plus ``beta`` x the KL term
+    and *no* person label (the Play-LMP-like alternative the paper argues
+    against). Each driver sample is paired with a random window of the same
+    demonstration, so the latent has to carry what stays constant over a
+    demonstration rather than the next command. A person (trained or new)
+    is the encoder's mean over the windows of their demonstrations.
+
+In the loop a baseline is a user (``BaselineUser``, registered by import
+string ``style_models.fidelity.baselines:BaselineUser``) with the same
+guarantees as ``LordUser``: history at rest at the start pose before step
+0, commands clamped to the chair's limits, and a non-finite observation or
+output stops the chair with ``Command.info = {"baseline_fault": 1, ...}``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import IO, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from harness.errors import ConfigError, DataError
+from harness.scenario import Scenario
+from harness.types import Command, Observation
+from style_models.demos import Demonstrations
+from style_models.lord import head
+from style_models.lord.features import NOW, ROW
+from style_models.lord.features import driver_features as driver_inputs
+
+SCHEMA = "sctest.fidelity-baseline/1"
+WEIGHTS, CARD = "model.pt", "model.json"
+#: Numbers per frame of a CVAE encoder window: canonical pose and plan (24), stick (2), speeds (2).
+ENC_FEATURES = 28
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def driver_samples(
+    demos: Demonstrations, history: int, persons: list[str] | None = None, split: str | None = None
+) -> dict[str, np.ndarray]:
+    """Inputs ``x``, previous and target deflections, person index ``y`` and episode of every step.
+
+    Frame ``j`` of a dataset holds pose ``j`` and the plan seen at pose
+    ``j-1``, so the plan of history row ``j`` is frame ``j+1``'s and the
+    target (the deflection of step ``k``) frame ``k+1``'s.
+    """
+    w = demos.windows(history + 1, 1, form="paper", pad=history, split=split, labels=persons)
+    if len(w) == 0:
+        return {
+            "x": np.zeros((0, history * ROW + NOW), np.float32),
+            "prev": np.zeros((0, 2), np.float32),
+            "target": np.zeros((0, 2), np.float32),
+            "y": np.zeros(0, int),
+            "episode": np.zeros(0, int),
+        }
+    ix = w.starts[:, None] + np.arange(history + 1)[None, :]
+    f = w.frames
+    x = driver_inputs(
+        f["pose"][ix[:, :-1]],
+        f["velocity"][ix[:, :-1]],
+        f["joystick"][ix[:, :-1]],
+        f["plan"][ix[:, 1:]],
+        f["preview"][ix[:, -1]],
+        demos.goal[w.episode],
+    )
+    return {
+        "x": x,
+        "prev": f["joystick"][ix[:, -2]].astype(np.float32),
+        "target": f["joystick"][ix[:, -1]].astype(np.float32),
+        "y": w.y,
+        "episode": w.episode,
+    }
+
+
+def encoder_windows(
+    demos: Demonstrations, length: int, stride: int, split: str | None = None, labels: list[str] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """CVAE encoder inputs (n, length, 28) and their episodes (n,)."""
+    w = demos.windows(length, stride, form="canonical", pad=length - 1, split=split, labels=labels)
+    if len(w) == 0:
+        return np.zeros((0, length, ENC_FEATURES), np.float32), np.zeros(0, int)
+    out = []
+    for a in range(0, len(w), 2048):
+        b = w.batch(np.arange(a, min(a + 2048, len(w))), extras=True)
+        out.append(np.concatenate([b["frames"], b["joystick"], b["velocity"]], axis=-1).astype(np.float32))
+    return np.concatenate(out), w.episode
+
+
+# --------------------------------------------------------------------------- networks
+
+
+def _nets() -> Any:
+    import torch
+    from torch import nn
+
+    class Driver(nn.Module):
+        """Inputs + a conditioning vector -> per axis the ``style_models.lord.head`` outputs."""
+
+        def __init__(self, width: int, cond: int, hidden: int, layers: int, components: int) -> None:
+            super().__init__()
+            self.inp = nn.Linear(width + cond, hidden)
+            self.blocks = nn.ModuleList(
+                [
+                    nn.Sequential(nn.LayerNorm(hidden), nn.Linear(hidden, hidden), nn.SiLU())
+                    for _ in range(layers)
+                ]
+            )
+            self.nc = head.width(components)
+            self.head = nn.Linear(hidden, 2 * self.nc)
+
+        def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+            h = torch.nn.functional.silu(self.inp(torch.cat([x, c], dim=-1)))
+            for b in self.blocks:
+                h = h + b(h)
+            return self.head(h).view(-1, 2, self.nc)
+
+    class Encoder(nn.Module):
+        """A window (B, X, 28) -> Gaussian mean and log-variance (B, z) each."""
+
+        def __init__(self, length: int, hidden: int, z: int) -> None:
+            super().__init__()
+            self.net = nn.Sequential(
+                nn.Flatten(),
+                nn.Linear(length * ENC_FEATURES, hidden),
+                nn.SiLU(),
+                nn.Linear(hidden, hidden),
+                nn.SiLU(),
+                nn.Linear(hidden, 2 * z),
+            )
+
+        def forward(self, w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            mu, logvar = self.net(w).chunk(2, dim=-1)
+            return mu, logvar.clamp(-8.0, 4.0)
+
+    class Baseline(nn.Module):
+        """The driver, standardisation buffers and (CVAE) the encoder."""
+
+        def __init__(self, kind: str, cfg: dict[str, Any], n_persons: int) -> None:
+            super().__init__()
+            width = cfg["history"] * ROW + NOW
+            cond = n_persons if kind == "bc" else cfg["latent"]
+            self.driver = Driver(width, cond, cfg["hidden"], cfg["layers"], cfg["components"])
+            self.register_buffer("x_mu", torch.zeros(width))
+            self.register_buffer("x_sd", torch.ones(width))
+            if kind == "cvae":
+                self.encoder = Encoder(cfg["window"], cfg["hidden"], cfg["latent"])
+                self.register_buffer("w_mu", torch.zeros(ENC_FEATURES))
+                self.register_buffer("w_sd", torch.ones(ENC_FEATURES))
+
+    return Baseline
+
+
+# --------------------------------------------------------------------------- training
+
+
+def baseline_config(lord_config: dict[str, Any], **kw: Any) -> dict[str, Any]:
+    """The baseline's settings from a LORD model card's ``config`` (same driver capacity)."""
+    g = lord_config.get
+    cfg = {
+        "history": int(g("history", 20)),
+        "hidden": int(g("driver_hidden", 256)),
+        "layers": int(g("driver_layers", 3)),
+        "components": int(g("components", 8)),
+        "epochs": int(g("driver_epochs", 30)),
+        "batch": int(g("batch", 256)),
+        "lr": float(g("lr", 1e-3)),
+        "seed": int(g("seed", 0)),
+        "history_noise": float(g("history_noise", 0.02)),
+        "window": int(g("window", 64)),
+        "stride": int(g("stride", 2)),
+        "latent": int(g("style_dim", 16)),
+        "beta": 0.05,
+    }
+    cfg.update(kw)
+    return cfg
+
+
+def train_baseline(
+    kind: Literal["bc", "cvae"],
+    demos: Demonstrations,
+    persons: list[str],
+    cfg: dict[str, Any],
+    out: str | Path,
+    stream: IO[str] | None = sys.stderr,
+) -> Path:
+    """Train a baseline on the train episodes of ``persons`` into ``out`` (``model.pt`` + ``model.json``).
+
+    A directory already holding a model of the same kind, configuration and
+    dataset is reused as it is.
+    """
+    import torch
+
+    out = Path(out)
+    digest = demos.content_hash()
+    card_path = out / CARD
+    if card_path.exists() and (out / WEIGHTS).exists():
+        try:
+            old = json.loads(card_path.read_text())
+            if (
+                old.get("kind") == kind
+                and old.get("config") == cfg
+                and old.get("dataset_hash") == digest
+                and old.get("persons") == persons
+            ):
+                return out
+        except json.JSONDecodeError:
+            pass
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    torch.manual_seed(cfg["seed"])
+    gen = torch.Generator().manual_seed(cfg["seed"])
+    s = driver_samples(demos, cfg["history"], persons, "train")
+    if len(s["x"]) == 0:
+        raise DataError(f"no train samples for persons {persons} in the dataset")
+    model = _nets()(kind, cfg, len(persons))
+    x = torch.from_numpy(s["x"])
+    model.x_mu.copy_(x.mean(0))
+    model.x_sd.copy_(x.std(0).clamp_min(1e-3))
+    xn = (x - model.x_mu) / model.x_sd
+    prev, target = torch.from_numpy(s["prev"]), torch.from_numpy(s["target"])
+    y = torch.from_numpy(s["y"]).long()
+    H = cfg["history"]
+    noise_cols = torch.from_numpy(np.array([j * ROW + k for j in range(H) for k in (0, 1, 4, 5)]))
+    if kind == "cvae":
+        wins, wep = encoder_windows(demos, cfg["window"], cfg["stride"], "train", persons)
+        wt = torch.from_numpy(wins)
+        model.w_mu.copy_(wt.reshape(-1, ENC_FEATURES).mean(0))
+        model.w_sd.copy_(wt.reshape(-1, ENC_FEATURES).std(0).clamp_min(1e-3))
+        wn = (wt - model.w_mu) / model.w_sd
+        # for each driver sample, the windows of its episode
+        by_ep = {int(e): np.flatnonzero(wep == e) for e in np.unique(wep)}
+        first = np.array([by_ep[int(e)][0] for e in s["episode"]])
+        count = np.array([len(by_ep[int(e)]) for e in s["episode"]])
+        first_t, count_t = torch.from_numpy(first), torch.from_numpy(count)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    losses = []
+    model.train()
+    for epoch in range(cfg["epochs"]):
+        for g in opt.param_groups:
+            g["lr"] = cfg["lr"] * (
+                0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * epoch / max(1, cfg["epochs"])))
+            )
+        perm = torch.randperm(len(xn), generator=gen)
+        tot = kl_tot = 0.0
+        for a in range(0, len(perm), cfg["batch"]):
+            idx = perm[a : a + cfg["batch"]]
+            xb = xn[idx].clone()
+            xb[:, noise_cols] += (
+                cfg["history_noise"]
+                / model.x_sd[noise_cols]
+                * torch.randn((len(idx), len(noise_cols)), generator=gen)
+            )
+            if kind == "bc":
+                c = torch.nn.functional.one_hot(y[idx], len(persons)).float()
+                kl = torch.zeros(())
+            else:
+                pick = first_t[idx] + (torch.rand(len(idx), generator=gen) * count_t[idx]).long().clamp_max(
+                    count_t[idx] - 1
+                )
+                mu, logvar = model.encoder(wn[pick])
+                c = mu + torch.exp(0.5 * logvar) * torch.randn(mu.shape, generator=gen)
+                kl = (0.5 * (mu**2 + logvar.exp() - 1.0 - logvar).sum(1)).mean()
+            nll = head.nll(model.driver(xb, c), target[idx], prev[idx], cfg["components"]).sum(1).mean()
+            loss = nll + cfg["beta"] * kl
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot += nll.item() * len(idx)
+            kl_tot += float(kl.detach()) * len(idx)
+        losses.append({"nll": tot / len(xn), "kl": kl_tot / len(xn)})
+        if stream is not None:
+            stream.write(
+                f"  {kind} epoch {epoch + 1}/{cfg['epochs']}  nll {losses[-1]['nll']:.4g}"
+                + (f"  kl {losses[-1]['kl']:.4g}" if kind == "cvae" else "")
+                + "\n"
+            )
+            stream.flush()
+    model.eval()
+    state = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
+    tmp = out / (WEIGHTS + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, out / WEIGHTS)
+    card = {
+        "schema": SCHEMA,
+        "kind": kind,
+        "persons": persons,
+        "config": cfg,
+        "dataset_hash": digest,
+        "losses": losses,
+        "training_time_s": time.perf_counter() - t0,
+    }
+    tmp = out / (CARD + ".tmp")
+    tmp.write_text(json.dumps(card, indent=2) + "\n")
+    os.replace(tmp, card_path)
+    return out
+
+
+_LOADED: dict[tuple[str, float], tuple[Any, dict[str, Any]]] = {}
+_CONDS: dict[tuple[Any, ...], np.ndarray] = {}
+
+
+def load_baseline(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """``(model in eval mode, card)`` of a baseline directory (cached per file version).
+
+    Raises:
+        DataError: a missing or malformed ``model.json`` / ``model.pt``, naming the file.
+    """
+    import torch
+
+    d = Path(path)
+    cp, wp = d / CARD, d / WEIGHTS
+    if not cp.exists():
+        raise DataError(f"{cp}: no baseline model card (expected a directory made by train_baseline)")
+    key = (str(wp.resolve()), wp.stat().st_mtime if wp.exists() else 0.0)
+    if key in _LOADED:
+        return _LOADED[key]
+    try:
+        card = json.loads(cp.read_text())
+    except json.JSONDecodeError as e:
+        raise DataError(f"{cp}:{e.lineno}: malformed baseline card JSON ({e.msg})") from None
+    if card.get("schema") != SCHEMA or card.get("kind") not in ("bc", "cvae"):
+        raise DataError(f"{cp}: not a {SCHEMA} card")
+    if not wp.exists():
+        raise DataError(f"{wp}: no weights file next to the baseline card")
+    try:
+        state = torch.load(wp, map_location="cpu", weights_only=True)
+        model = _nets()(card["kind"], card["config"], len(card["persons"]))
+        model.load_state_dict(state)
+    except Exception as e:  # unreadable or incompatible file
+        raise DataError(f"{wp}: not a readable baseline weights file ({type(e).__name__}: {e})") from None
+    model.eval()
+    _LOADED[key] = (model, card)
+    return model, card
+
+
+def conditioning(
+    model: Any, card: dict[str, Any], demos: Demonstrations | None = None, person: str | None = None
+) -> np.ndarray:
+    """The conditioning vector of a trained ``person``, or of the person of ``demos`` (a new one).
+
+    BC: the one-hot label of ``person``; for ``demos``, the label under which
+    the driver's likelihood of their commands is highest. CVAE: the encoder's
+    mean over the windows of ``demos`` (for a trained ``person`` pass their
+    demonstrations).
+    """
+    import torch
+
+    cfg = card["config"]
+    persons = card["persons"]
+    if card["kind"] == "bc":
+        eye = np.eye(len(persons), dtype=np.float32)
+        if demos is None:
+            if person not in persons:
+                raise ConfigError(
+                    f"unknown person {person!r}; this baseline knows {', '.join(persons)}",
+                    path="person",
+                    value=person,
+                )
+            return eye[persons.index(person)]
+        s = driver_samples(demos, cfg["history"])
+        if len(s["x"]) == 0:
+            raise DataError("no driver samples in the demonstrations")
+        with torch.no_grad():
+            xn = (torch.from_numpy(s["x"]) - model.x_mu) / model.x_sd
+            t, p = torch.from_numpy(s["target"]), torch.from_numpy(s["prev"])
+            nll = [
+                float(
+                    head.nll(
+                        model.driver(xn, torch.from_numpy(eye[i]).expand(len(xn), -1)),
+                        t,
+                        p,
+                        cfg["components"],
+                    ).mean()
+                )
+                for i in range(len(persons))
+            ]
+        return eye[int(np.argmin(nll))]
+    if demos is None:
+        raise ConfigError("a CVAE person needs demonstrations", path="demos")
+    wins, _ = encoder_windows(demos, cfg["window"], cfg["stride"])
+    if len(wins) == 0:
+        raise DataError(f"no window of {cfg['window']} frames in the demonstrations")
+    with torch.no_grad():
+        mu, _ = model.encoder((torch.from_numpy(wins) - model.w_mu) / model.w_sd)
+    return mu.mean(0).numpy().astype(np.float32)
+
+
+# --------------------------------------------------------------------------- the user
+
+
+class BaselineConfig(BaseModel):
+    """Parameters of a baseline user."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    model: str = Field(description="baseline directory (train_baseline)")
+    person: str | None = Field(None, description="a trained person")
+    demos: str | None = Field(None, description="demonstrations of a new person (directory)")
+    k: int = Field(3, ge=1, description="demonstrations of the new person used")
+    label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
+    temperature: float = Field(1.0, gt=0, description="sampling temperature of the head")
+
+
+class _History:
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.pose: deque[np.ndarray] = deque(maxlen=n)
+        self.vel: deque[np.ndarray] = deque(maxlen=n)
+        self.joy: deque[np.ndarray] = deque(maxlen=n)
+        self.plan: deque[np.ndarray] = deque(maxlen=n)
+        self.last_joy = np.zeros(2)
+
+    def push(self, obs: Observation) -> None:
+        pose = np.array(obs.pose, dtype=float)
+        if not self.pose:
+            for _ in range(self.n - 1):
+                self.pose.append(pose.copy())
+                self.vel.append(np.zeros(2))
+                self.joy.append(np.zeros(2))
+                self.plan.append(np.array(obs.plan, dtype=float))
+        else:
+            prev = self.pose[-1][2]
+            pose[2] = prev + (pose[2] - prev + math.pi) % (2 * math.pi) - math.pi
+        self.pose.append(pose)
+        self.vel.append(np.array(obs.velocity, dtype=float))
+        self.joy.append(self.last_joy.copy())
+        self.plan.append(np.array(obs.plan, dtype=float))
+
+
+class BaselineUser:
+    """A BC or CVAE baseline in the loop (see the module docstring).
+
+    Attributes:
+        kind: ``bc`` or ``cvae``.
+        cond: the conditioning vector (one-hot label or latent).
+        faults: ``(step, reason)`` of every step where it stopped the chair.
+    """
+
+    Config = BaselineConfig
+
+    def __init__(self, config: BaselineConfig) -> None:
+        model, card = load_baseline(config.model)
+        self.model, self.card = model, card
+        self.kind = card["kind"]
+        self.cfg = card["config"]
+        self.temperature = config.temperature
+        if config.demos is not None:
+            demos = Demonstrations.load(config.demos)
+            label = config.label or (demos.labels[0] if len(demos.labels) == 1 else None)
+            if label is None or label not in demos.labels:
+                raise ConfigError(
+                    f"{config.demos} holds {', '.join(demos.labels)}; say which with label=",
+                    path="label",
+                    value=config.label,
+                )
+            demos = demos.select(demos.label == label)
+            train = np.flatnonzero(demos.split == "train")
+            chosen = (train if len(train) >= config.k else np.arange(len(demos)))[: config.k]
+            demos = demos.select(np.isin(np.arange(len(demos)), chosen))
+            key = (config.model, demos.content_hash())
+            if key not in _CONDS:
+                _CONDS[key] = conditioning(model, card, demos)
+            self.cond = _CONDS[key]
+            self.label = f"demos={config.demos}"
+        elif config.person is not None:
+            if self.kind == "cvae":
+                raise ConfigError(
+                    "a CVAE user takes demos=PATH (its person is the encoder's mean over them)",
+                    path="person",
+                    value=config.person,
+                )
+            self.cond = conditioning(model, card, person=config.person)
+            self.label = config.person
+        else:
+            raise ConfigError("a baseline user needs person= or demos=", path="person")
+        import torch
+
+        self._cond = torch.from_numpy(np.asarray(self.cond, dtype=np.float32))[None]
+        self.rng = np.random.default_rng(0)
+        self.faults: list[tuple[int, str]] = []
+        self._hist = _History(self.cfg["history"])
+
+    def __repr__(self) -> str:
+        return f"BaselineUser({self.kind}:{self.label})"
+
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        """Forget the history; draws come from ``rng``."""
+        self.rng = rng
+        self.faults = []
+        self._hist = _History(self.cfg["history"])
+
+    def act(self, obs: Observation) -> Command:
+        """Sample this step's deflection and return the command (``info``: ``jx, jy``)."""
+        import torch
+
+        arrays = (obs.pose, obs.velocity, obs.plan, obs.preview, obs.goal)
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return self._fault(obs, "non-finite observation")
+        h = self._hist
+        h.push(obs)
+        x = driver_inputs(
+            np.stack(h.pose)[None],
+            np.stack(h.vel)[None],
+            np.stack(h.joy)[None],
+            np.stack(h.plan)[None],
+            np.asarray(obs.preview, float)[None],
+            np.asarray(obs.goal, float)[None],
+        )
+        with torch.no_grad():
+            xn = (torch.from_numpy(x) - self.model.x_mu) / self.model.x_sd
+            out = self.model.driver(xn, self._cond).double().numpy()[0]
+        if not np.all(np.isfinite(out)):
+            return self._fault(obs, "non-finite network output")
+        j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature)
+        if not np.all(np.isfinite(j)):
+            return self._fault(obs, "non-finite command")
+        h.last_joy = j.copy()
+        cmd = obs.profile.clamp(obs.profile.from_joystick(float(j[0]), float(j[1])))
+        return Command(cmd.v, cmd.omega, {"jx": float(j[0]), "jy": float(j[1])})
+
+    def _fault(self, obs: Observation, reason: str) -> Command:
+        self.faults.append((int(obs.step), reason))
+        self._hist.last_joy = np.zeros(2)
+        return Command(0.0, 0.0, {"jx": 0.0, "jy": 0.0, "baseline_fault": 1.0, "baseline_reason": reason})
+
+
+TARGET = "style_models.fidelity.baselines:BaselineUser"
+
+
+class FewShotConfig(BaseModel):
+    """Parameters of :class:`FewShotLord`."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    model: str = Field(description="LORD model directory")
+    demos: str = Field(description="demonstrations of the new person (directory)")
+    k: int = Field(3, ge=1, description="demonstrations used")
+    method: Literal["optimise", "encoder"] = Field("optimise", description="how the code is found")
+
+
+class FewShotLord:
+    """``lord:demos=PATH`` under a fixed name, so the episode seeds do not depend on where PATH lies.
+
+    The harness mixes a user's *name* into its episode seeds; the evaluation
+    writes the K demonstrations under its ``--out`` directory, so naming the
+    user ``lord:demos=OUT/...`` would make the numbers depend on ``--out``.
+    This wrapper (``style_models.fidelity.baselines:FewShotLord``) builds
+    the same :class:`style_models.lord.user.LordUser` through the registry
+    and forwards to it.
+    """
+
+    Config = FewShotConfig
+
+    def __init__(self, config: FewShotConfig) -> None:
+        from harness.registry import make_user
+
+        self.user = make_user(
+            f"lord:demos={config.demos}", {"model": config.model, "k": config.k, "method": config.method}
+        )
+        self.code = self.user.code
+        self.faults = self.user.faults
+
+    def __repr__(self) -> str:
+        return f"FewShotLord({self.user!r})"
+
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        """Forward."""
+        self.user.reset(scenario, rng)
+        self.faults = self.user.faults
+
+    def act(self, obs: Observation) -> Command:
+        """Forward."""
+        return self.user.act(obs)
+
+
+FEW_SHOT_TARGET = "style_models.fidelity.baselines:FewShotLord"

@@ -1,0 +1,718 @@
+"""The whole evaluation: record every generated user on the held-out scenes, score it, aggregate over seeds.
+
+    from style_models.fidelity.evaluate import evaluate
+    figures = evaluate(["models/lord-s0", "models/lord-s1"], "data/lord-persons", "runs/fidelity")
+
+Steps (each MODEL directory is one training seed):
+
+1. the synthetic recordings: the dataset (its ``train`` scenes train the
+   classifiers, its held-out ``test`` scenes are what each person is
+   compared with), plus *new persons* recorded for the evaluation on the
+   dataset's scenes (``new_persons``, e.g. another sinusoid, a composition);
+2. the *ceiling*: every synthetic person recorded again on the held-out
+   scenes at other seeds, through the same figures (the generator's own
+   seed-to-seed variation);
+3. per model: the rows ``lord:<p>`` (each trained person), ``lord@k<K>:<u>``
+   (each unseen person from K of their demonstrations, K in ``ks``),
+   optionally ``lord-paper:<p>``, and the same for the baselines
+   ``bc`` and ``cvae`` (trained here with the model's seed and driver
+   capacity) drive every held-out scene for ``seeds`` seeds in pybullet;
+   :func:`style_models.fidelity.figures.row_figures` scores them; the
+   pre-recorded test (``prerecorded``) rolls each forward from the first
+   ``prefix`` frames of recorded trajectories;
+4. the spread: every scalar figure of a row as mean, standard deviation and
+   the per-model values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from harness.errors import ConfigError, DataError
+from style_models.demos import MANIFEST_FILE, Demonstrations
+from style_models.fidelity import figures as FG
+
+SYSTEMS = ("lord", "lord-paper", "bc", "cvae")
+
+#: New persons recorded by default: new parameter values of a built-in style, and a composition.
+DEFAULT_NEW_PERSONS = (
+    "slow_weaver=synthetic:sinusoid{sinusoid: {amplitude: 0.35, frequency: 0.1, random_phase: true}, "
+    "variation: 0.05}",
+    "shaky_weaver=synthetic:person=shaky_weaver",
+)
+
+
+def parse_new_person(text: str) -> tuple[str, str, dict[str, Any]]:
+    """``LABEL=SPEC{yaml params}`` -> (label, spec, params).
+
+    For example ``w2=synthetic:sinusoid{amplitude: 0.3}``.
+    """
+    import yaml
+
+    label, sep, rest = text.partition("=")
+    if not sep or not label or not rest:
+        raise ConfigError(
+            f"--new-person {text!r}: expected LABEL=SPEC or LABEL=SPEC{{key: value, ...}}",
+            path="--new-person",
+            value=text,
+        )
+    params: dict[str, Any] = {}
+    if "{" in rest:
+        spec, _, tail = rest.partition("{")
+        try:
+            params = yaml.safe_load("{" + tail) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(
+                f"--new-person {text!r}: parameters are not YAML ({e})", path="--new-person", value=text
+            ) from None
+        if not isinstance(params, dict):
+            raise ConfigError(f"--new-person {text!r}: parameters must be a mapping", path="--new-person")
+    else:
+        spec = rest
+    return label.strip(), spec.strip(), params
+
+
+def scenes_of(demos: Demonstrations, split: str) -> list[Any]:
+    """The dataset's scenes of ``split`` from its manifest (``style_models.recording.Scene``)."""
+    from style_models.recording import ROOT, Scene
+
+    out = []
+    for d in demos.info.get("scenes_detail", []):
+        if d.get("split") != split:
+            continue
+        d = dict(d)
+        p = Path(d["scenario"])
+        d["scenario"] = str(p if p.is_absolute() else ROOT / p)
+        d["start"], d["goal"] = tuple(d["start"]), tuple(d["goal"])
+        out.append(Scene(**d))
+    return out
+
+
+class Scenes:
+    """Scene id -> (scenario as recorded, its planner), built once each."""
+
+    def __init__(self, demos: Demonstrations) -> None:
+        self.detail = {s.id: s for split in ("train", "test") for s in scenes_of(demos, split)}
+        self._cache: dict[str, tuple[Any, Any]] = {}
+
+    def __call__(self, sid: str) -> tuple[Any, Any]:
+        """The scenario and planner of scene ``sid``."""
+        from harness.planner import make_planner
+        from harness.scenario import load_scenario
+        from style_models.recording import demo_scenario
+
+        if sid not in self._cache:
+            s = self.detail.get(sid)
+            if s is None:
+                raise DataError(f"scene {sid!r} is not in the dataset's manifest (scenes_detail)")
+            sc = demo_scenario(load_scenario(s.scenario, check=False), s.start, s.goal, s.id, s.path_length)
+            self._cache[sid] = (sc, make_planner(sc, seed=0))
+        return self._cache[sid]
+
+
+def _log(stream: IO[str] | None, text: str) -> None:
+    if stream is not None:
+        stream.write(text + "\n")
+        stream.flush()
+
+
+def load_demos(path: str | Path) -> Demonstrations:
+    """The dataset, checked to hold held-out scenes (raises DataError naming the file)."""
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"{p}: no such demonstrations directory")
+    demos = Demonstrations.load(p)
+    if not scenes_of(demos, "test"):
+        raise DataError(
+            f"{p / MANIFEST_FILE}: no held-out scenes in the manifest (scenes_detail with "
+            "split: test); record the dataset with `sctest demos generate`"
+        )
+    return demos
+
+
+def record(
+    users: Sequence[tuple[str, dict[str, Any], str]],
+    scenes: Sequence[Any],
+    seeds: int,
+    *,
+    jobs: int = 1,
+    stream: IO[str] | None = None,
+) -> Demonstrations | None:
+    """Record each ``(spec, params, row)`` on every scene for ``seeds`` seeds, labelled ``row``.
+
+    Suite seeds are 1000 + s.
+
+    The same episodes as ``style_models.lord.evaluate.record_users``; with
+    ``jobs > 1`` every seed's episodes run in that many worker processes.
+    """
+    from style_models.recording import generate
+
+    if not users:
+        return None
+    eps = []
+    for seed in range(seeds):
+        d = generate([(spec, params) for spec, params, _ in users], scenes, seed=1000 + seed, jobs=jobs)
+        # generate keeps the order user x scene
+        for i, e in enumerate(d.episodes()):
+            e.label = users[i // len(scenes)][2]
+            eps.append(e)
+        if stream is not None:
+            for j, (_, _, row) in enumerate(users):
+                ends = d.end_reason[j * len(scenes) : (j + 1) * len(scenes)].tolist()
+                stream.write(f"  in-loop {row} seed {seed}: {ends}\n")
+            stream.flush()
+    return Demonstrations.from_episodes(eps, dt=eps[0].t[1] - eps[0].t[0])
+
+
+def _merge(a: Demonstrations, b: Demonstrations | None) -> Demonstrations:
+    if b is None:
+        return a
+    return Demonstrations.from_episodes([*a.episodes(), *b.episodes()], dt=a.dt, info=a.info)
+
+
+def _subset_dir(demos: Demonstrations, person: str, n: int, out: Path) -> tuple[Path, int]:
+    """Save the first ``n`` train episodes of ``person`` in ``out``; returns the directory and the count."""
+    m = (demos.label == person) & (demos.split == "train")
+    idx = np.flatnonzero(m)[:n]
+    if len(idx) == 0:
+        raise DataError(f"no train demonstrations of {person!r} for its few-shot embedding")
+    demos.select(np.isin(np.arange(len(demos)), idx)).save(out)
+    return out, int(len(idx))
+
+
+def _same_model(d: Path, config: dict[str, Any], digest: str) -> bool:
+    """Whether ``d`` already holds a model trained with ``config`` on the dataset of hash ``digest``."""
+    try:
+        card = json.loads((d / "model.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return (
+        (d / "model.pt").exists()
+        and card.get("config") == config
+        and card.get("dataset", {}).get("content_hash") == digest
+    )
+
+
+def _to_json(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {str(k): _to_json(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_to_json(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _to_json(o.tolist())
+    if isinstance(o, np.generic):
+        return _to_json(o.item())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def spread(values: Sequence[float]) -> dict[str, Any]:
+    """Mean, standard deviation (ddof 1 when two or more) and the values, NaNs left out of the moments."""
+    v = np.array([x for x in values if x is not None], dtype=float)
+    f = v[np.isfinite(v)]
+    return {
+        "mean": float(f.mean()) if len(f) else math.nan,
+        "std": float(f.std(ddof=1)) if len(f) >= 2 else 0.0 if len(f) == 1 else math.nan,
+        "values": v.tolist(),
+        "n": int(len(f)),
+    }
+
+
+def summarise(per_model: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
+    """Row -> scalar figure -> spread over the models, plus the nearest persons and dominance counts."""
+    rows: dict[str, dict[str, Any]] = {}
+    for figs in per_model:
+        for row in figs:
+            rows.setdefault(row, {})
+    for row in rows:
+        have = [f[row] for f in per_model if row in f]
+        r: dict[str, Any] = {"imitates": have[0]["imitates"]}
+        for name, path, _ in FG.SCALARS:
+            r[name] = spread([FG.scalar(h, path) for h in have])
+        r["nearest"] = [h["distance"]["nearest"] for h in have]
+        r["dominant"] = [h["distance"]["dominant"] for h in have]
+        r["majority_trajectory"] = [h["classifier_trajectory"]["majority"] for h in have]
+        r["imitated_peak_hz"] = FG.scalar(have[0], ("spectrum", "imitated_peak_hz"))
+        r["imitated_tremor_band_peak_hz"] = FG.scalar(have[0], ("spectrum", "imitated_tremor_band_peak_hz"))
+        persons = list(have[0]["distance"]["to"])
+        r["distance_to"] = {
+            p: spread([h["distance"]["to"].get(p, math.nan) for h in have])["mean"] for p in persons
+        }
+        rows[row] = r
+    return rows
+
+
+def _row_parts(row: str) -> tuple[str, int | None, str]:
+    """``bc@k3:spastic`` -> ("bc", 3, "spastic"); ``lord:weaver`` -> ("lord", None, "weaver")."""
+    head, _, person = row.partition(":")
+    system, _, k = head.partition("@k")
+    return system, (int(k) if k else None), person
+
+
+def few_shot_table(summary: dict[str, dict[str, Any]], ks: Sequence[int]) -> dict[str, Any]:
+    """System -> unseen person -> K -> the scalar means, the nearest person and whether it is right."""
+    out: dict[str, Any] = {}
+    for row, r in summary.items():
+        system, k, person = _row_parts(row)
+        if k is None:
+            continue
+        near = r["nearest"]
+        out.setdefault(system, {}).setdefault(person, {})[str(k)] = {
+            **{name: r[name]["mean"] for name, _, _ in FG.SCALARS},
+            "nearest": near,
+            "nearest_right": float(np.mean([n == person for n in near])) if near else math.nan,
+        }
+    for system in out.values():
+        for by_k in system.values():
+            keys = sorted(by_k, key=int)
+            if len(keys) >= 2:
+                a, b = by_k[keys[0]], by_k[keys[-1]]
+                by_k["improves"] = {
+                    "recall_trajectory": bool(b["recall_trajectory"] >= a["recall_trajectory"]),
+                    "d_own": bool(b["d_own"] <= a["d_own"]),
+                    "two_sample_acc": bool(abs(b["two_sample_acc"] - 0.5) <= abs(a["two_sample_acc"] - 0.5)),
+                }
+    return out
+
+
+def targets(
+    summary: dict[str, dict[str, Any]], trained: list[str], unseen: list[str], ks: Sequence[int]
+) -> dict[str, Any]:
+    """The issue's targets, checked on the figures (True / False per target)."""
+    t: dict[str, Any] = {}
+    lord = [f"lord:{p}" for p in trained if f"lord:{p}" in summary]
+    t["in_loop_recall_0.9_every_trained_person"] = bool(lord) and all(
+        summary[r]["recall_trajectory"]["mean"] >= 0.9 for r in lord
+    )
+    t["in_loop_diagonal_dominance_every_trained_person"] = bool(lord) and all(
+        all(d is True for d in summary[r]["dominant"]) for r in lord
+    )
+    k3 = [f"lord@k3:{u}" for u in unseen if f"lord@k3:{u}" in summary]
+    t["few_shot_k3_nearest_right_every_unseen_person"] = bool(k3) and all(
+        all(n == _row_parts(r)[2] for n in summary[r]["nearest"]) for r in k3
+    )
+    if len(ks) >= 2 and unseen:
+        lo, hi = min(ks), max(ks)
+        ok = []
+        for u in unseen:
+            a, b = summary.get(f"lord@k{lo}:{u}"), summary.get(f"lord@k{hi}:{u}")
+            if a and b:
+                ok.append(
+                    b["d_own"]["mean"] <= a["d_own"]["mean"]
+                    and b["recall_trajectory"]["mean"] >= a["recall_trajectory"]["mean"]
+                )
+        t[f"few_shot_improves_k{lo}_to_k{hi}"] = bool(ok) and all(ok)
+    for base in ("bc", "cvae"):
+        rows = [r for r in summary if _row_parts(r)[0] == base]
+        if not rows:
+            continue
+        better_fs, no_worse_loop = [], []
+        for r in rows:
+            system, k, person = _row_parts(r)
+            other = f"lord@k{k}:{person}" if k is not None else f"lord:{person}"
+            if other not in summary:
+                continue
+            lw, bw = summary[other]["d_own"]["mean"], summary[r]["d_own"]["mean"]
+            (better_fs if k is not None else no_worse_loop).append(
+                lw < bw if k is not None else lw <= bw * 1.05
+            )
+        t[f"lord_better_than_{base}_few_shot_d_own"] = bool(better_fs) and all(better_fs)
+        t[f"lord_no_worse_than_{base}_in_loop_d_own"] = bool(no_worse_loop) and all(no_worse_loop)
+    return t
+
+
+def evaluate(
+    models: Sequence[str | Path],
+    demos_path: str | Path,
+    out: str | Path,
+    *,
+    scenes: int | None = 4,
+    seeds: int = 2,
+    unseen: Sequence[str] | None = None,
+    jobs: int = 1,
+    ks: Sequence[int] = (1, 3, 10),
+    baselines: Sequence[str] = ("bc", "cvae"),
+    new_persons: Sequence[str] = DEFAULT_NEW_PERSONS,
+    paper: bool = False,
+    window: int = 64,
+    prefix: int = 64,
+    horizon: int = 150,
+    per_person: int = 4,
+    train_seeds: int = 0,
+    baseline_epochs: int | None = None,
+    ceiling_seeds: int | None = None,
+    plots: bool = True,
+    stream: IO[str] | None = sys.stderr,
+) -> dict[str, Any]:
+    """Run the evaluation (see the module docstring).
+
+    Writes ``figures.json``, ``fidelity.md`` and the plots in ``out``.
+
+    Raises:
+        DataError: a missing or malformed model or dataset, naming the file.
+        ConfigError: bad options.
+    """
+    from style_models.lord.checkpoint import load_model
+    from style_models.lord.evaluate import teacher_forced
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    if not models:
+        raise ConfigError("give at least one MODEL directory", path="MODEL")
+    for b in baselines:
+        if b not in ("bc", "cvae"):
+            raise ConfigError(f"unknown baseline {b!r}", path="--baselines", value=b, expected="bc, cvae")
+    if seeds < 1:
+        raise ConfigError("need at least one seed", path="--seeds", value=seeds, expected=">= 1")
+    ks = sorted({int(k) for k in ks})
+    if any(k < 1 for k in ks):
+        raise ConfigError("K must be >= 1", path="--k", value=ks)
+    parsed_new = [parse_new_person(t) for t in new_persons]
+    # check every input before any long step
+    loaded = []
+    for m in models:
+        model, card = load_model(m)
+        loaded.append((Path(m), model, card))
+    demos = load_demos(demos_path)
+    trained = list(loaded[0][2]["persons"])
+    for d, _, card in loaded:
+        if list(card["persons"]) != trained:
+            raise ConfigError(
+                f"{d}: persons {card['persons']} differ from {loaded[0][0]}'s {trained}; the "
+                "models of one evaluation are training seeds of one configuration",
+                path="MODEL",
+            )
+        missing = [p for p in card["persons"] if p not in demos.labels]
+        if missing:
+            raise DataError(
+                f"{d / 'model.json'}: persons {missing} are not in {Path(demos_path)} "
+                f"(labels: {', '.join(demos.labels)})"
+            )
+    for label, spec, params in parsed_new:
+        from harness.registry import make_user
+
+        if label in demos.labels:
+            raise ConfigError(
+                f"--new-person {label!r} is already a label of the dataset", path="--new-person", value=label
+            )
+        make_user(spec, params, where=f"--new-person {label}")
+    candidates = [p for p in [*demos.labels, *(lab for lab, _, _ in parsed_new)] if p not in trained]
+    wanted = list(unseen) if unseen is not None else None
+    bad = [u for u in wanted or [] if u not in candidates]
+    if bad:
+        raise ConfigError(
+            f"--unseen {', '.join(bad)}: not an unseen person of this evaluation (unseen: "
+            f"{', '.join(candidates) or 'none'}; trained: {', '.join(trained)})",
+            path="--unseen",
+            value=bad,
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+
+    # ---- more training seeds
+    if train_seeds > len(loaded):
+        from style_models.lord.config import LordConfig
+        from style_models.lord.train import train
+
+        base_cfg = dict(loaded[0][2]["config"])
+        used = {int(c["config"].get("seed", 0)) for _, _, c in loaded}
+        s = int(base_cfg.get("seed", 0))
+        while len(loaded) < train_seeds:
+            s += 1
+            if s in used:
+                continue
+            d = out / "models" / f"seed{s}"
+            cfg = LordConfig.model_validate({**base_cfg, "seed": s})
+            if not _same_model(d, cfg.model_dump(), demos.content_hash()):
+                _log(stream, f"training LORD seed {s} -> {d}")
+                t0 = time.perf_counter()
+                train(demos, d, cfg, stream=None, evaluate=False)
+                timings[f"train_lord_seed{s}_s"] = time.perf_counter() - t0
+            model, card = load_model(d)
+            loaded.append((d, model, card))
+
+    held_out = scenes_of(demos, "test")[:scenes] if scenes else scenes_of(demos, "test")
+    train_scenes = scenes_of(demos, "train")
+    # ---- new persons: recorded on up to max(ks) train scenes and on the held-out scenes
+    new_demos = None
+    if parsed_new:
+        from style_models.recording import generate
+
+        t0 = time.perf_counter()
+        eps = []
+        for label, spec, params in parsed_new:
+            d = generate(
+                [(spec, params)],
+                train_scenes[: max(ks)] + held_out,
+                seed=int(demos.info.get("seed", 0)),
+                jobs=jobs,
+            )
+            for e in d.episodes():
+                e.label = label
+                eps.append(e)
+            _log(stream, f"recorded new person {label} ({spec}): {len(d)} episodes")
+        new_demos = Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
+        new_demos.save(out / "new_persons")
+        timings["record_new_persons_s"] = time.perf_counter() - t0
+    synthetic = _merge(demos, new_demos)
+    held_ids = {s.id for s in held_out}
+    # the reference: train scenes plus the evaluated held-out scenes
+    keep = (synthetic.split == "train") | np.isin(synthetic.scene, list(held_ids))
+    synthetic = synthetic.select(keep)
+    t0 = time.perf_counter()
+    ref = FG.Reference(synthetic, length=window)
+    timings["reference_s"] = time.perf_counter() - t0
+    unseen = [p for p in ref.persons if p not in trained and (wanted is None or p in wanted)]
+    specs = {u["label"]: (u["spec"], u.get("params", {})) for u in demos.info.get("users", [])}
+    specs.update({lab: (spec, params) for lab, spec, params in parsed_new})
+    _log(
+        stream,
+        f"evaluate-style: {len(loaded)} model(s), trained {trained}, unseen {unseen}, "
+        f"{len(held_out)} held-out scenes x {seeds} seeds, K = {ks}, baselines {list(baselines)}",
+    )
+
+    # ---- the ceiling: the synthetic persons again, other seeds
+    t0 = time.perf_counter()
+    ceiling_users = [(specs[p][0], specs[p][1], f"synthetic:{p}") for p in ref.persons if p in specs]
+    ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=jobs, stream=stream)
+    ceiling_rows = FG.row_figures(ref, ceiling, {f"synthetic:{p}": p for p in ref.persons}) if ceiling else {}
+    if ceiling is not None:
+        ceiling.save(out / "recordings" / "ceiling")
+    timings["ceiling_s"] = time.perf_counter() - t0
+
+    # ---- demonstrations the few-shot users and the CVAE read
+    fs_dirs: dict[tuple[str, int], tuple[Path, int]] = {}
+    for u in unseen:
+        for k in ks:
+            fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
+    person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
+
+    per_model: list[dict[str, Any]] = []
+    gens: list[Demonstrations | None] = []
+    scene_cache = Scenes(demos)
+    for mi, (mdir, model, card) in enumerate(loaded):
+        tag = f"model{mi}"
+        mres: dict[str, Any] = {"dir": str(mdir), "seed": int(card["config"].get("seed", 0))}
+        # baselines of the same capacity and seed
+        bdirs: dict[str, Path] = {}
+        from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, baseline_config, train_baseline
+
+        for b in baselines:
+            t0 = time.perf_counter()
+            extra = {"epochs": baseline_epochs} if baseline_epochs else {}
+            cfg = baseline_config(card["config"], **extra)
+            bdirs[b] = train_baseline(b, demos, trained, cfg, out / "baselines" / tag / b, stream=None)
+            timings[f"{tag}_train_{b}_s"] = time.perf_counter() - t0
+        mp = {"model": str(mdir)}
+        users: list[tuple[str, dict[str, Any], str]] = []
+        for p in trained:
+            users.append((f"lord:{p}", mp, f"lord:{p}"))
+            if paper:
+                users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
+            if "bc" in bdirs:
+                users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
+            if "cvae" in bdirs:
+                pd, n = person_dirs[p]
+                users.append((TARGET, {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}, f"cvae:{p}"))
+        for u in unseen:
+            for k in ks:
+                d, n = fs_dirs[(u, k)]
+                users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
+                for b, bd in bdirs.items():
+                    users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
+        _log(stream, f"{tag} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} seeds")
+        t0 = time.perf_counter()
+        gen = record(users, held_out, seeds, jobs=jobs, stream=stream)
+        timings[f"{tag}_in_loop_s"] = time.perf_counter() - t0
+        rows = {row: _row_parts(row)[2] for _, _, row in users}
+        mres["rows"] = FG.row_figures(ref, gen, rows) if gen is not None else {}
+        if gen is not None:
+            gen.save(out / "recordings" / tag)
+        gens.append(gen)
+        # style codes: trained persons and few-shot persons (LORD), for the projection
+        from harness.registry import make_user
+        from style_models.lord.user import person_code
+
+        codes = {f"lord:{p}": person_code(model, card, p, "codes").tolist() for p in trained}
+        for u in unseen:
+            for k in ks:
+                d, n = fs_dirs[(u, k)]
+                codes[f"lord@k{k}:{u}"] = np.asarray(
+                    make_user(f"lord:demos={d}", {**mp, "k": n}).code
+                ).tolist()
+        mres["codes"] = codes
+        # teacher-forced on the held-out windows: one-step error and the style-swap effect
+        t0 = time.perf_counter()
+        mres["teacher_forced"] = teacher_forced(model, card, demos)
+        timings[f"{tag}_teacher_forced_s"] = time.perf_counter() - t0
+        # the pre-recorded test
+        if prefix > 0:
+            t0 = time.perf_counter()
+            mres["prerecorded"] = _prerecorded(
+                mp,
+                bdirs,
+                person_dirs,
+                trained,
+                demos,
+                scene_cache,
+                ref,
+                prefix=prefix,
+                horizon=horizon,
+                per_person=per_person,
+                paper=paper,
+                keep_examples=mi == 0,
+            )
+            timings[f"{tag}_prerecorded_s"] = time.perf_counter() - t0
+        per_model.append(mres)
+
+    summary = summarise([m["rows"] for m in per_model])
+    ceiling_summary = summarise([ceiling_rows]) if ceiling_rows else {}
+    pre_summary = _prerecorded_summary(per_model)
+    examples = per_model[0].get("prerecorded", {}).pop("examples", {}) if per_model else {}
+    for m in per_model:
+        m.get("prerecorded", {}).pop("examples", None)
+    result: dict[str, Any] = {
+        "schema": "sctest.fidelity/1",
+        "command": {
+            "jobs": jobs,
+            "models": [str(d) for d, _, _ in loaded],
+            "demos": str(demos_path),
+            "scenes": len(held_out),
+            "seeds": seeds,
+            "ceiling_seeds": ceiling_seeds or seeds,
+            "ks": ks,
+            "baselines": list(baselines),
+            "new_persons": list(new_persons),
+            "paper": paper,
+            "window": window,
+            "prefix": prefix,
+            "horizon": horizon,
+            "per_person": per_person,
+        },
+        "dataset": {
+            "path": str(demos_path),
+            "content_hash": demos.content_hash(),
+            "episodes": len(demos),
+            "labels": demos.labels,
+        },
+        "persons": {"trained": trained, "unseen": unseen, "classifier_classes": ref.persons},
+        "held_out_scenes": [s.id for s in held_out],
+        "few_shot_k_used": {f"{u}@k{k}": n for (u, k), (_, n) in fs_dirs.items()},
+        "ceiling": {
+            "classifier_on_dataset_held_out": FG.ceiling_figures(ref),
+            "rows": ceiling_rows,
+            "summary": ceiling_summary,
+        },
+        "models": per_model,
+        "summary": summary,
+        "few_shot": few_shot_table(summary, ks),
+        "prerecorded": pre_summary,
+        "targets": targets(summary, trained, unseen, ks),
+    }
+    timings["total_s"] = time.perf_counter() - t_start
+    result["timings"] = timings
+    from style_models.fidelity.report import markdown
+
+    (out / "figures.json").write_text(json.dumps(_to_json(result), indent=2, allow_nan=False) + "\n")
+    (out / "fidelity.md").write_text(markdown(result))
+    if plots:
+        from style_models.fidelity.plots import draw_all
+
+        t0 = time.perf_counter()
+        result["plots"] = draw_all(
+            result, ref, synthetic, gens[0] if gens else None, ceiling, examples, scene_cache, out
+        )
+        result["timings"]["plots_s"] = time.perf_counter() - t0
+        (out / "figures.json").write_text(json.dumps(_to_json(result), indent=2, allow_nan=False) + "\n")
+        (out / "fidelity.md").write_text(markdown(result))
+    _log(
+        stream,
+        f"evaluate-style: wrote {out / 'figures.json'}, {out / 'fidelity.md'}"
+        + (f" and {len(result.get('plots', []))} plots" if plots else "")
+        + f" in {result['timings']['total_s']:.0f} s",
+    )
+    return result
+
+
+def _prerecorded(
+    mp: dict[str, Any],
+    bdirs: dict[str, Path],
+    person_dirs: dict[str, tuple[Path, int]],
+    trained: list[str],
+    demos: Demonstrations,
+    scene_cache: Scenes,
+    ref: FG.Reference,
+    *,
+    prefix: int,
+    horizon: int,
+    per_person: int,
+    paper: bool,
+    keep_examples: bool,
+) -> dict[str, Any]:
+    from harness.registry import make_user
+    from style_models.fidelity.baselines import BaselineConfig, BaselineUser
+    from style_models.fidelity.prerecorded import ConstantVelocity, prerecorded_test
+
+    users: dict[str, Any] = {}
+    for p in trained:
+        users[f"lord:{p}"] = (lambda p=p: make_user(f"lord:{p}", mp), p)
+        if paper:
+            users[f"lord-paper:{p}"] = (lambda p=p: make_user(f"lord-paper:{p}", mp), p)
+        if "bc" in bdirs:
+            users[f"bc:{p}"] = (lambda p=p: BaselineUser(BaselineConfig(model=str(bdirs["bc"]), person=p)), p)
+        if "cvae" in bdirs:
+            pd, n = person_dirs[p]
+            users[f"cvae:{p}"] = (
+                lambda pd=pd, n=n: BaselineUser(BaselineConfig(model=str(bdirs["cvae"]), demos=str(pd), k=n)),
+                p,
+            )
+        users[f"const-velocity:{p}"] = (ConstantVelocity, p)
+    res = prerecorded_test(users, demos, scene_cache, prefix=prefix, horizon=horizon, per_person=per_person)
+    rolled = res.pop("rolled")
+    style = {}
+    if rolled is not None:
+        rows = {r: users[r][1] for r in users if np.any(rolled.label == r)}
+        figs = FG.row_figures(ref, rolled, rows)
+        for r, f in figs.items():
+            style[r] = {
+                "recall_trajectory": f["classifier_trajectory"]["recall"],
+                "recall_command": f["classifier_command"]["recall"],
+                "peak_hz": f["spectrum"]["peak_hz"],
+                "imitated_peak_hz": f["spectrum"]["imitated_peak_hz"],
+                "windows": f["windows"],
+            }
+    res["style_over_horizon"] = style
+    if not keep_examples:
+        res.pop("examples", None)
+    return res
+
+
+def _prerecorded_summary(per_model: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    have = [m["prerecorded"] for m in per_model if "prerecorded" in m]
+    if not have:
+        return out
+    for row in have[0]["rows"]:
+        r: dict[str, Any] = {"imitates": have[0]["rows"][row]["imitates"]}
+        for split in ("train", "test"):
+            for fig in ("ade", "fde"):
+                r[f"{split}_{fig}"] = spread(
+                    [h["rows"].get(row, {}).get(split, {}).get(fig, math.nan) for h in have]
+                )
+        for fig in ("recall_trajectory", "recall_command", "peak_hz"):
+            r[f"horizon_{fig}"] = spread(
+                [h["style_over_horizon"].get(row, {}).get(fig, math.nan) for h in have]
+            )
+        out[row] = r
+    return out

@@ -1,0 +1,118 @@
+"""The driver's output head: per stick axis, "hold", "release" or a censored Gaussian mixture.
+
+Per axis the driver emits ``2 + 3 M`` numbers (``M = cfg.components``):
+
+* ``M + 2`` logits: class 0 holds the previous deflection exactly (what a
+  laggy hand or a resting stick does), class 1 releases the stick (exactly
+  0: a joystick springs back to its centre), class ``m + 2`` draws from
+  component ``m``;
+* ``M`` component means, in deflection units (absolute, not a change from
+  ``prev``: a head that adds a change to the previous deflection learns to
+  extrapolate the stick's own history, the "copycat" that is accurate one
+  step ahead and unstable in the loop; measured on the tiny configuration:
+  one-step error 0.002 but 1.8 m off a straight path);
+* ``M`` raw scales: ``sigma = SIGMA_MIN + softplus(raw - 3)``.
+
+A draw from a component is a real number clipped to [-1, 1], so the
+likelihood of a deflection at a stop of the stick is the component's mass
+beyond it (a censored Gaussian). Sampling is continuous: a steady person
+gets the small spread the data shows, a tremor the large one, and a laggy
+person's "hold" survives as a class of its own. Without the release class
+the users crept up to the goal for ~10 s with the stick a few percent off
+centre, where the synthetic persons let go (measured on the shipped data). The previous head (64 bins,
+a draw in the current bin held the stick) made every person piecewise
+constant, which is the laggy person's signature (docs/style-model.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+SIGMA_MIN = 2e-3
+#: Component means lie in (-MU_RANGE, MU_RANGE): a little past the stops, so +-1 stays reachable.
+MU_RANGE = 1.1
+#: A target this close to the previous deflection counts as held exactly.
+HOLD_TOL = 1e-9
+#: A target this close to +-1 sits at the stop of the stick (censored).
+EDGE_TOL = 1e-6
+
+
+def width(components: int) -> int:
+    """Numbers per stick axis the driver emits."""
+    return 2 + 3 * components
+
+
+def parts(out: Any, components: int) -> tuple[Any, Any, Any]:
+    """Logits (..., 2 + M), means (..., M) and sigmas (..., M) of raw outputs (..., 2 + 3M).
+
+    Works on torch tensors (training) and numpy arrays (the loop).
+    """
+    M = components
+    logits = out[..., : 2 + M]
+    raw_mu = out[..., 2 + M : 2 + 2 * M]
+    raw = out[..., 2 + 2 * M :]
+    if isinstance(out, np.ndarray):
+        mu = MU_RANGE * np.tanh(raw_mu)
+        sigma = SIGMA_MIN + np.logaddexp(0.0, raw - 3.0)
+    else:
+        import torch
+
+        mu = MU_RANGE * torch.tanh(raw_mu)
+        sigma = SIGMA_MIN + torch.nn.functional.softplus(raw - 3.0)
+    return logits, mu, sigma
+
+
+def nll(out: Any, target: Any, prev: Any, components: int) -> Any:
+    """Negative log-likelihood (B, 2) of deflections ``target`` (B, 2) after ``prev`` (B, 2), torch.
+
+    Held deflections score the hold class's probability, a release to
+    exactly 0 the release class's, others the mixture's density (or, at +-1, its mass beyond the stop) times the
+    probability of not holding. Mixing a mass and densities is consistent
+    across persons and codes, which is all the comparisons need.
+    """
+    import torch
+
+    logits, mu, sigma = parts(out, components)
+    logp = torch.log_softmax(logits, dim=-1)
+    t = target[..., None]
+    z = (t - mu) / sigma
+    dens = -0.5 * z**2 - torch.log(sigma) - 0.5 * math.log(2 * math.pi)
+    upper = torch.special.log_ndtr(-(1.0 - mu) / sigma)  # P(x >= 1)
+    lower = torch.special.log_ndtr((-1.0 - mu) / sigma)  # P(x <= -1)
+    comp = torch.where(t >= 1.0 - EDGE_TOL, upper, torch.where(t <= -1.0 + EDGE_TOL, lower, dens))
+    moved = torch.logsumexp(logp[..., 2:] + comp, dim=-1)
+    held = (target - prev).abs() < HOLD_TOL
+    released = target.abs() < HOLD_TOL
+    return -torch.where(held, logp[..., 0], torch.where(released, logp[..., 1], moved))
+
+
+def mean(out: np.ndarray, prev: np.ndarray, components: int) -> np.ndarray:
+    """Expected deflection (B, 2) (components unclipped), numpy."""
+    logits, mu, _ = parts(out, components)
+    p = np.exp(logits - logits.max(-1, keepdims=True))
+    p /= p.sum(-1, keepdims=True)
+    return p[..., 0] * prev + (p[..., 2:] * mu).sum(-1)
+
+
+def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, components: int,
+           temperature: float = 1.0) -> np.ndarray:
+    """One deflection per axis from raw outputs ``out`` (2, 2 + 3M) after ``prev`` (2,).
+
+    Four draws from ``rng`` per call (a class and a normal per axis), always
+    the same four, so a run is reproducible from its seed. ``temperature``
+    divides the logits and multiplies the sigmas.
+    """
+    logits, mu, sigma = parts(np.asarray(out, dtype=np.float64), components)
+    logits = logits / temperature
+    p = np.exp(logits - logits.max(-1, keepdims=True))
+    c = np.cumsum(p, -1)
+    r = rng.random(2)
+    z = rng.standard_normal(2)
+    j = np.empty(2)
+    for a in range(2):
+        k = min(int(np.searchsorted(c[a], r[a] * c[a, -1])), c.shape[1] - 1)
+        j[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + temperature * sigma[a, k - 2] * z[a]
+    return np.clip(j, -1.0, 1.0)

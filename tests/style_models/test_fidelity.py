@@ -1,0 +1,373 @@
+"""The style-fidelity evaluation (``sctest evaluate-style``) on a tiny configuration.
+
+One module fixture records three persons on eight short scenes (two held
+out), trains a tiny LORD model on two of them (the third is unseen) and runs
+the whole evaluation once through the CLI, with a second training seed, one
+new person, K = 1, 3 and both baselines; the tests read its outputs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import sm_kinematic as K  # noqa: E402
+
+from harness.cli import main  # noqa: E402
+from harness.errors import ConfigError, DataError  # noqa: E402
+from style_models.demos import Demonstrations  # noqa: E402
+from style_models.fidelity import figures as FG  # noqa: E402
+from style_models.fidelity.evaluate import evaluate, parse_new_person, summarise  # noqa: E402
+
+PERSONS = ("steady", "weaver", "tremor")
+TRAINED = ["steady", "weaver"]
+NEW = "w2=synthetic:sinusoid{sinusoid: {amplitude: 0.3, frequency: 0.3, random_phase: true}, variation: 0.05}"
+WINDOW = 32
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def demos_dir(tmp_path_factory):
+    """Three persons x eight short scenes in an open room (two held out), recorded in pybullet."""
+    from style_models.recording import draw_scenes, generate
+
+    scenes = draw_scenes(["open_room"], 8, seed=0, n_test=2, nominal=False, distance=(3.0, 6.0))
+    demos = generate([f"synthetic:person={p}" for p in PERSONS], scenes, seed=0)
+    out = tmp_path_factory.mktemp("demos")
+    demos.save(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def model_dir(demos_dir, tmp_path_factory):
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+
+    out = tmp_path_factory.mktemp("lord")
+    cfg = LordConfig.tiny(persons=TRAINED, stage1_epochs=30, stage2_epochs=30, driver_epochs=40)
+    train(demos_dir, out, cfg, stream=None, evaluate=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def run(demos_dir, model_dir, tmp_path_factory):
+    """The evaluation through the CLI: returns (out dir, figures.json)."""
+    out = tmp_path_factory.mktemp("fidelity")
+    rc = main(
+        [
+            "evaluate-style",
+            str(model_dir),
+            "--demos",
+            str(demos_dir),
+            "--out",
+            str(out),
+            "--scenes",
+            "1",
+            "--seeds",
+            "1",
+            "--ceiling-seeds",
+            "2",
+            "--k",
+            "1,3",
+            "--window",
+            str(WINDOW),
+            "--prefix",
+            "32",
+            "--horizon",
+            "40",
+            "--per-person",
+            "1",
+            "--baseline-epochs",
+            "15",
+            "--train-seeds",
+            "2",
+            "--new-person",
+            NEW,
+        ]
+    )
+    assert rc == 0
+    return out, json.loads((out / "figures.json").read_text())
+
+
+def _finite(v) -> bool:
+    return v is not None and math.isfinite(float(v))
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def test_cli_writes_figures_table_and_plots(run):
+    out, fig = run
+    md = (out / "fidelity.md").read_text()
+    for heading in (
+        "## In the loop: trained persons",
+        "## Few-shot",
+        "## Ceiling",
+        "## Distance matrix",
+        "## Pre-recorded test",
+        "## Targets of issue 7",
+    ):
+        assert heading in md, heading
+    assert "lord:weaver" in md and "bc:weaver" in md and "cvae@k3:tremor" in md
+    for p in (
+        "fig6_trajectories.png",
+        "spectra.png",
+        "confusion.png",
+        "codes_pca.png",
+        "fig5_prerecorded.png",
+        "few_shot.png",
+    ):
+        assert (out / p).stat().st_size > 1000, p
+        assert p in fig["plots"]
+    assert fig["persons"] == {
+        "trained": TRAINED,
+        "unseen": ["tremor", "w2"],
+        "classifier_classes": ["steady", "weaver", "tremor", "w2"],
+    }
+    assert len(fig["models"]) == 2 and len({m["seed"] for m in fig["models"]}) == 2  # two training seeds
+
+
+def test_every_figure_is_computed_and_finite(run):
+    _, fig = run
+    systems = ("lord", "bc", "cvae")
+    want = [f"{s}:{p}" for s in systems for p in TRAINED]
+    want += [f"{s}@k{k}:{u}" for s in systems for u in ("tremor", "w2") for k in (1, 3)]
+    for m in fig["models"]:
+        assert set(m["rows"]) == set(want)
+        for row, r in m["rows"].items():
+            assert r["windows"] > 0, row
+            for kind in ("trajectory", "command"):
+                c = r[f"classifier_{kind}"]
+                assert _finite(c["recall"]) and sum(c["confusion"].values()) == r["windows"], (row, kind)
+            assert all(_finite(v) for v in r["distance"]["to"].values()) and len(r["distance"]["to"]) == 4, (
+                row
+            )
+            assert isinstance(r["distance"]["dominant"], bool) and _finite(r["distance"]["margin"]), row
+            assert _finite(r["two_sample"]) and 0.0 <= r["two_sample"] <= 1.0, row
+            assert _finite(r["spectrum"]["peak_hz"]) and _finite(r["spectrum"]["log_distance"]), row
+            for k in ("reach_and_stop", "stop", "collision", "contact_steps"):
+                assert _finite(r["outcomes"][k]), (row, k)
+        assert set(m["codes"]) == {
+            "lord:steady",
+            "lord:weaver",
+            "lord@k1:tremor",
+            "lord@k3:tremor",
+            "lord@k1:w2",
+            "lord@k3:w2",
+        }
+        assert all(_finite(v) for c in m["codes"].values() for v in c)
+        assert set(m["teacher_forced"]["one_step"]) == set(TRAINED)  # one-step error and style swap
+    # the spread over the two training seeds, for every scalar figure of every row
+    for row in want:
+        for name, _, _ in FG.SCALARS:
+            s = fig["summary"][row][name]
+            assert s["n"] == 2 and _finite(s["mean"]) and _finite(s["std"]), (row, name)
+    # the ceiling: the synthetic persons at other seeds, through the same figures
+    assert set(fig["ceiling"]["summary"]) == {f"synthetic:{p}" for p in ("steady", "weaver", "tremor", "w2")}
+    for row, r in fig["ceiling"]["rows"].items():
+        assert _finite(r["classifier_trajectory"]["recall"]) and _finite(r["distance"]["own"]), row
+    # the pre-recorded test: ADE/FDE per row and split, and the style over the horizon
+    pre = fig["prerecorded"]
+    assert {"lord:steady", "bc:weaver", "cvae:weaver", "const-velocity:steady"} <= set(pre)
+    for row, r in pre.items():
+        for k in ("train_ade", "train_fde", "test_ade", "test_fde", "horizon_recall_trajectory"):
+            assert _finite(r[k]["mean"]), (row, k)
+    # few-shot as K grows, and the targets, as booleans
+    assert set(fig["few_shot"]["lord"]["tremor"]) == {"1", "3", "improves"}
+    assert all(isinstance(v, bool) for v in fig["targets"].values())
+
+
+# --------------------------------------------------------------------------- the metric can fail
+
+
+@pytest.fixture(scope="module")
+def reference(demos_dir, run):
+    """The synthetic reference as the evaluation built it: train scenes and the evaluated held-out scene."""
+    d = Demonstrations.load(demos_dir)
+    keep = (d.split == "train") | np.isin(d.scene, run[1]["held_out_scenes"])
+    return FG.Reference(d.select(keep), length=WINDOW)
+
+
+def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels(run, reference):
+    out, _ = run
+    ceiling = Demonstrations.load(out / "recordings" / "ceiling")  # the persons again, another seed
+    rows = {"synthetic:steady": "steady", "synthetic:weaver": "weaver"}
+    right = FG.row_figures(reference, ceiling, rows)
+    for row in rows:
+        r = right[row]
+        assert r["classifier_trajectory"]["recall"] >= 0.8, (row, r["classifier_trajectory"])
+        assert r["classifier_command"]["recall"] >= 0.8, (row, r["classifier_command"])
+        assert r["distance"]["dominant"] is True and r["distance"]["margin"] > 1.5, (row, r["distance"])
+    # one person's trajectories fed as the other's: every score gets worse
+    swapped = FG.row_figures(reference, ceiling, {"synthetic:steady": "weaver", "synthetic:weaver": "steady"})
+    for row in rows:
+        a, b = right[row], swapped[row]
+        assert b["classifier_trajectory"]["recall"] <= 0.2, (row, b["classifier_trajectory"])
+        assert b["classifier_command"]["recall"] <= 0.2, (row, b["classifier_command"])
+        assert b["distance"]["dominant"] is False and b["distance"]["own"] > 2 * a["distance"]["own"]
+        assert b["two_sample"] >= 0.75 and b["two_sample"] > a["two_sample"] + 0.2, (
+            row,
+            a["two_sample"],
+            b["two_sample"],
+        )
+        assert b["spectrum"]["log_distance"] > a["spectrum"]["log_distance"]
+
+
+def test_spread_is_mean_and_std_over_models():
+    row = {
+        "imitates": "a",
+        "classifier_trajectory": {"recall": 0.5, "majority": "a"},
+        "distance": {"own": 2.0, "to": {"a": 2.0, "b": 3.0}, "nearest": "a", "dominant": True, "margin": 1.5},
+    }
+    other = json.loads(json.dumps(row))
+    other["classifier_trajectory"]["recall"] = 0.9
+    s = summarise([{"lord:a": row}, {"lord:a": other}])["lord:a"]
+    assert s["recall_trajectory"]["mean"] == pytest.approx(0.7)
+    assert s["recall_trajectory"]["std"] == pytest.approx(np.std([0.5, 0.9], ddof=1))
+    assert s["recall_trajectory"]["values"] == [0.5, 0.9] and s["d_own"]["std"] == 0.0
+    assert math.isnan(s["two_sample_acc"]["mean"]) and s["nearest"] == ["a", "a"]
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def test_a_bad_model_or_dataset_is_a_clear_error(demos_dir, model_dir, tmp_path, capsys):
+    base = ["--out", str(tmp_path / "o"), "--no-new-persons", "--baselines", "none"]
+    rc = main(["evaluate-style", str(tmp_path / "nope"), "--demos", str(demos_dir), *base])
+    assert rc == 2 and f"{tmp_path / 'nope'}: no such model directory" in capsys.readouterr().err
+    bad = tmp_path / "bad_model"
+    shutil.copytree(model_dir, bad)
+    (bad / "model.json").write_text("{ not json")
+    rc = main(["evaluate-style", str(bad), "--demos", str(demos_dir), *base])
+    assert rc == 2 and str(bad / "model.json") in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc = main(["evaluate-style", str(model_dir), "--demos", str(empty), *base])
+    assert rc == 2 and str(empty / "demos.npz") in capsys.readouterr().err
+    rc = main(["evaluate-style", str(model_dir), "--demos", str(tmp_path / "missing"), *base])
+    assert rc == 2 and str(tmp_path / "missing") in capsys.readouterr().err
+    # a dataset without held-out scenes in its manifest
+    d = Demonstrations.load(demos_dir)
+    info = dict(d.info)
+    info["scenes_detail"] = [s for s in info["scenes_detail"] if s["split"] == "train"]
+    no_test = tmp_path / "no_test"
+    Demonstrations.from_episodes(list(d.episodes()), dt=d.dt, info=info).save(no_test)
+    with pytest.raises(DataError, match="no held-out scenes") as e:
+        evaluate([model_dir], no_test, tmp_path / "o2", stream=None)
+    assert str(no_test / "manifest.json") in str(e.value)
+    # a dataset without the model's persons
+    only = tmp_path / "only_tremor"
+    d.select(d.label == "tremor").save(only)
+    with pytest.raises(DataError, match=r"persons \['steady', 'weaver'\] are not in"):
+        evaluate([model_dir], only, tmp_path / "o3", stream=None)
+    with pytest.raises(ConfigError, match="expected LABEL=SPEC"):
+        parse_new_person("synthetic:sinusoid")
+    rc = main(
+        [
+            "evaluate-style",
+            str(model_dir),
+            "--demos",
+            str(demos_dir),
+            "--out",
+            str(tmp_path / "o4"),
+            "--new-person",
+            "x=synthetic:sinusoid{amplitud: 0.3}",
+        ]
+    )
+    assert rc == 2 and "amplitud" in capsys.readouterr().err
+    rc = main(["evaluate-style", str(model_dir), "--demos", str(demos_dir), *base, "--unseen", "weaver"])
+    assert rc == 2 and "--unseen weaver: not an unseen person" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- baselines and the rollout
+
+
+def test_baseline_users_stay_in_limits_and_stop_on_a_nan(run, demos_dir, model_dir, tmp_path):
+    from harness.registry import make_user
+    from style_models.fidelity.baselines import (
+        FEW_SHOT_TARGET,
+        TARGET,
+        BaselineUser,
+        conditioning,
+        load_baseline,
+    )
+
+    out, fig = run
+    prof = K.ChairProfile()
+    path = K.straight(14.0)
+    bc = out / "baselines" / "model0" / "bc"
+    cvae = out / "baselines" / "model0" / "cvae"
+    users = [
+        make_user(TARGET, {"model": str(bc), "person": "weaver"}),
+        make_user(TARGET, {"model": str(cvae), "demos": str(out / "persons" / "weaver"), "k": 3}),
+        make_user(TARGET, {"model": str(bc), "demos": str(out / "few_shot" / "tremor" / "k3"), "k": 3}),
+    ]
+    for u in users:
+        r = K.run(u, path, seconds=8, seed=1)
+        v, w = r["cmd"][:, 0], r["cmd"][:, 1]
+        assert np.all(np.isfinite(r["cmd"])) and np.all((v >= prof.v_min) & (v <= prof.v_max))
+        assert np.all(np.abs(w) <= prof.omega_max) and not u.faults
+    # the few-shot LORD row's user: the same code as lord:demos=PATH, under a name that does not hold PATH
+    fs_dir = out / "few_shot" / "tremor" / "k3"
+    fs = make_user(FEW_SHOT_TARGET, {"model": str(model_dir), "demos": str(fs_dir), "k": 3})
+    assert np.allclose(fs.code, fig["models"][0]["codes"]["lord@k3:tremor"], atol=1e-6)
+    # BC has no new persons: a new one gets a trained label (one-hot), the likeliest for their demos
+    d = Demonstrations.load(demos_dir)
+    model, card = load_baseline(bc)
+    c = conditioning(model, card, d.select((d.label == "weaver") & (d.split == "train")))
+    assert c.tolist() == [0.0, 1.0]
+    with pytest.raises(ConfigError, match="unknown person"):
+        make_user(TARGET, {"model": str(bc), "person": "nobody"})
+    # a broken network: the chair stops, the fault is recorded, no NaN reaches the simulator
+    broken = tmp_path / "broken_bc"
+    shutil.copytree(bc, broken)
+    state = torch.load(broken / "model.pt", weights_only=True)
+    state["driver.head.bias"].fill_(float("nan"))
+    torch.save(state, broken / "model.pt")
+    u = BaselineUser(BaselineUser.Config(model=str(broken), person="steady"))
+    u.reset(K.scenario(), np.random.default_rng(0))
+    cmd = u.act(K.observation((1.0, 4.0, 0.0), path))
+    assert (cmd.v, cmd.omega) == (0.0, 0.0) and cmd.info["baseline_reason"] == "non-finite network output"
+    assert u.faults == [(0, "non-finite network output")]
+    with pytest.raises(DataError, match="no baseline model card"):
+        load_baseline(out / "nowhere")
+
+
+def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_dir):
+    """The pre-recorded test's unicycle against pybullet: replaying the recorded stick stays close."""
+    from harness.types import Command
+    from style_models.fidelity.evaluate import Scenes
+    from style_models.fidelity.prerecorded import ConstantVelocity, rollout
+
+    d = Demonstrations.load(demos_dir)
+    i = int(np.flatnonzero(d.label == "weaver")[0])
+    ep = d.episode(i)
+
+    class Replay:
+        def reset(self, scenario, rng):
+            self.k = 0
+
+        def act(self, obs):
+            c = ep.command[min(obs.step + 1, len(ep) - 1)]
+            return Command(float(c[0]), float(c[1]), {"jx": 0.0, "jy": 0.0})
+
+    sc, planner = Scenes(d)(ep.scene)
+    r = rollout(Replay(), ep, sc, planner, prefix=32, horizon=40)
+    cv = rollout(ConstantVelocity(), ep, sc, planner, prefix=32, horizon=40)
+    assert r["steps"] == 40 and r["episode"].pose.shape == (41, 3)
+    assert r["ade"] < 0.1 and r["ade"] < 0.5 * cv["ade"], (r["ade"], cv["ade"])
+    np.testing.assert_allclose(r["episode"].pose[0], ep.pose[31])
+    assert rollout(Replay(), ep, sc, planner, prefix=len(ep)) is None
