@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from importlib import resources
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -37,6 +38,14 @@ class ChairProfile(BaseModel):
     track: float = Field(0.55, gt=0, description="distance between drive wheels [m]")
     mass: float = Field(120.0, gt=0, description="chair plus occupant [kg]")
     wheel_torque: float = Field(60.0, gt=0, description="torque limit per drive wheel [N m]")
+    casters: Literal["sphere", "swivel"] = Field(
+        "sphere",
+        description=(
+            "caster model: 'sphere' (frictionless spheres fixed to the frame, the default: "
+            "the same driving within ~2 mm at ~40% of the physics cost) or 'swivel' "
+            "(swivel forks with trailing wheels)"
+        ),
+    )
 
     @property
     def front_overhang(self) -> float:

@@ -114,7 +114,45 @@ def chair_urdf(profile: ChairProfile) -> str:
   </joint>
 """
 
+    def sphere_caster(side: str, sign: float) -> str:
+        # fork and wheel in one rigid sphere where a trailing wheel touches the floor
+        # when driving forward; World makes its contact frictionless
+        m = m_fork + m_cw
+        i = 0.4 * m * rc * rc
+        return f"""
+  <link name="{side}_caster">
+    <inertial>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <mass value="{g(m)}"/>
+      <inertia ixx="{g(i)}" ixy="0" ixz="0" iyy="{g(i)}" iyz="0" izz="{g(i)}"/>
+    </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="{g(rc)}"/></geometry>
+      <material name="tyre"/>
+    </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="{g(rc)}"/></geometry>
+    </collision>
+  </link>
+  <joint name="{side}_caster_joint" type="fixed">
+    <parent link="base_link"/>
+    <child link="{side}_caster"/>
+    <origin xyz="{g(caster_x - trail)} {g(sign * caster_y)} {g(rc - r)}" rpy="0 0 0"/>
+  </joint>
+"""
+
+    if profile.casters == "swivel":
+        casters = caster("left", 1.0) + caster("right", -1.0)
+        casters_doc = _SWIVEL_DOC
+    else:
+        casters = sphere_caster("left", 1.0) + sphere_caster("right", -1.0)
+        casters_doc = _SPHERE_DOC
     header = _URDF_HEADER.format(
+        casters_doc=casters_doc.format(
+            caster_x=g(caster_x), caster_y=g(caster_y), contact_x=g(caster_x - trail)
+        ),
         L=g(L),
         W=g(W),
         ro=g(ro),
@@ -165,7 +203,7 @@ def chair_urdf(profile: ChairProfile) -> str:
       <geometry><box size="{g(L)} {g(W)} 0.95"/></geometry>
     </collision>
   </link>
-{drive_wheel("left", 1.0)}{drive_wheel("right", -1.0)}{caster("left", 1.0)}{caster("right", -1.0)}</robot>
+{drive_wheel("left", 1.0)}{drive_wheel("right", -1.0)}{casters}</robot>
 """
     return header + body
 
@@ -204,24 +242,41 @@ _URDF_HEADER = """<?xml version="1.0"?>
                 clean rolling contact and tracking to 0.1%. World filters the
                 wheels to collide with the floor only, so the sphere's width
                 never touches an obstacle.
-    *_caster_*  real swivel casters: a continuous swivel about z at
-                x = {caster_x} m, y = +-{caster_y} m, and a wheel trailing it by 0.05 m,
-                r = 0.075 m (sphere collision, floor only), on a continuous
-                joint about y. They swing round when the chair reverses and
-                line up tangentially when it turns on the spot. Stable at
-                240, 120, 60 and 30 Hz, so kept instead of frictionless
-                spheres; World adds a little Coulomb friction on the swivel
-                (a velocity motor with a low force limit) against shimmy.
-
+{casters_doc}
   Load with flags=URDF_USE_INERTIA_FROM_FILE (pybullet otherwise recomputes
   the inertia from the collision shapes).
 -->
 """
 
 
+_SPHERE_DOC = """\
+    *_caster    the front casters (ChairProfile.casters = "sphere", the
+                default): fork and wheel as one r = 0.075 m sphere on a fixed
+                joint, where a trailing caster wheel touches the floor when
+                driving forward (x = {contact_x} m, y = +-{caster_y} m; the
+                swivel axis is at x = {caster_x} m). World makes their floor
+                contact frictionless, so they carry the chair's front without
+                steering it, as free swivel casters do. The chair drives the
+                same as with "swivel" casters (within ~2 mm over a 15 s drive,
+                bench/sim_throughput.py) at ~40% of the physics cost: 8 degrees
+                of freedom instead of 12, and no caster-fork dynamics.
+"""
+
+_SWIVEL_DOC = """\
+    *_caster_*  swivel casters (ChairProfile.casters = "swivel"): a continuous
+                swivel about z at x = {caster_x} m, y = +-{caster_y} m, and a
+                wheel trailing it by 0.05 m, r = 0.075 m (sphere collision,
+                floor only), on a continuous joint about y. They swing round
+                when the chair reverses and line up tangentially when it turns
+                on the spot. Stable at 240, 120, 60 and 30 Hz; World adds a
+                little Coulomb friction on the swivel (a velocity motor with a
+                low force limit) against shimmy.
+"""
+
+
 def write_urdf(profile: ChairProfile) -> tuple[str, bool]:
     """A URDF path for ``profile``: the shipped file, or a temporary generated one."""
-    geometry = ("length", "width", "rear_overhang", "wheel_radius", "track", "mass")
+    geometry = ("length", "width", "rear_overhang", "wheel_radius", "track", "mass", "casters")
     default = ChairProfile()
     if all(getattr(profile, k) == getattr(default, k) for k in geometry):
         return str(urdf_path()), False

@@ -161,6 +161,7 @@ def run_episode(
     }
     rec = StepRecorder()
     loop0 = None
+    cpu0 = 0.0
     sc = scenario
     world = None
     end_reason = "error"
@@ -176,8 +177,16 @@ def run_episode(
         user.reset(sc, rngs["user"])
         phase = "arbiter.reset"
         arbiter.reset(sc)
+        phase = "setup"
+        x0, y0, _ = world.pose()
+        optimal = float(planner.remaining_length(x0, y0))  # around the static obstacles
+        moving = bool(sc.map.moving)
+        n_cyl = len(sc.map.cylinders)
+        if moving:  # the field at t = 0 with the moving obstacles is part of the setup
+            planner.update_dynamic(world.obstacles().circles[n_cyl:])
         phase = "loop"
         loop0 = time.perf_counter()
+        cpu0 = time.thread_time()
         dt = sc.dt
         n_max = int(math.ceil(sc.time_limit / dt - 1e-9))
         prof = sc.chair
@@ -186,10 +195,7 @@ def run_episode(
         angles = world.scan_angles
         scan_origin = np.array(world.scan_origin, dtype=float)
         scan_origin.setflags(write=False)
-        moving = bool(sc.map.moving)
         replan_every = max(1, int(round(1.0 / dt)))
-        x0, y0, _ = world.pose()
-        optimal = float(planner.remaining_length(x0, y0))
         progress: deque[float] = deque(maxlen=max(2, int(round(sc.termination.stuck_time / dt)) + 1))
         tol = sc.goal.tolerance
         htol = sc.goal.heading_tolerance
@@ -211,7 +217,7 @@ def run_episode(
                     break
             obstacles = world.obstacles()
             if moving and step % replan_every == 0:
-                planner.update_dynamic(obstacles.circles[len(sc.map.cylinders) :])
+                planner.update_dynamic(obstacles.circles[n_cyl:])
             plan = planner.plan(x, y)
             preview = planner.preview(x, y)
             remaining = float(planner.remaining_length(x, y))
@@ -312,6 +318,7 @@ def run_episode(
         end_reason = "error"
     finally:
         loop_s = time.perf_counter() - loop0 if loop0 is not None else 0.0
+        loop_cpu_s = time.thread_time() - cpu0 if loop0 is not None else 0.0
         final_pose = world.pose() if world is not None else sc.start.as_array()
         if world is not None:
             world.close()
@@ -334,6 +341,7 @@ def run_episode(
         "wall_s": wall,
         "setup_s": wall - loop_s,
         "loop_s": loop_s,
+        "loop_cpu_s": loop_cpu_s,
         "steps": len(log),
         "sim_s": len(log) * sc.dt,
         "realtime_factor": (len(log) * sc.dt / wall) if wall > 0 else None,

@@ -190,14 +190,19 @@ class GridPlanner(_GridLookups):
         self._goal_cell = g.cell(*self.goal)
         self._indices, self._indptr = _graph_structure(ny, nx)
         self._w = np.empty((ny, nx, len(_MOVES)))
+        self._cost: np.ndarray | None = None  # the cell costs self._w was computed from
         self._build()
 
     # -- field ---------------------------------------------------------------
 
     def update_dynamic(self, circles: np.ndarray | None) -> None:
-        """Add moving obstacles as temporary lethal discs and rebuild the field (~60-100 ms).
+        """Add moving obstacles as temporary lethal discs and rebuild the field.
 
         Nothing is rebuilt when the discs are exactly those of the last call.
+        A rebuild recomputes the edge weights only around the cells whose
+        cost changed, then runs the whole Dijkstra again (the cost-to-go of
+        any cell may change); ~6 ms on a 240 x 60 grid, ~60-100 ms for
+        400 x 400 cells.
 
         Args:
             circles: array (n, 3): ``x, y, radius`` [m] of the moving
@@ -230,7 +235,17 @@ class GridPlanner(_GridLookups):
         if not np.isfinite(cost[gy, gx]):
             cost[gy, gx] = LETHAL_COST  # a source anyway; feasibility reports it
         w = self._w
-        _edge_weights(cost, res, w)
+        prev = self._cost
+        if prev is None:
+            _edge_weights(cost, res, w)
+        else:
+            # Only the moves that touch a cell whose cost changed (a moving obstacle's
+            # neighbourhood) change weight: recompute those, in one window.
+            rows, cols = np.nonzero(cost != prev)
+            if rows.size:
+                r0, r1 = int(rows.min()), int(rows.max()) + 1
+                _edge_weights_window(cost, res, w, r0, r1, int(cols.min()), int(cols.max()) + 1)
+        self._cost = cost
         graph = csr_matrix((w.reshape(-1), self._indices, self._indptr), shape=(nx * ny, nx * ny))
         src = gy * nx + gx
         t, pred = dijkstra(graph, directed=True, indices=src, return_predecessors=True)
@@ -650,6 +665,28 @@ class GridPlanner(_GridLookups):
         if not self.reachable(x, y):
             return math.inf
         return self._chain_length(x, y)
+
+
+def _edge_weights_window(
+    cost: np.ndarray, res: float, w: np.ndarray, r0: int, r1: int, c0: int, c1: int
+) -> None:
+    """Update the move weights ``w`` after the costs of cells ``[r0:r1, c0:c1]`` changed.
+
+    Recomputes (see :func:`harness.grid._edge_weights`) every move that
+    starts, passes or ends there and leaves the others. A move spans at
+    most 2 cells, so the moves of the cells within 2 of the changed block
+    change; their weights need the costs within 2 more.
+    """
+    ny, nx = cost.shape
+    a0, a1 = max(0, r0 - 2), min(ny, r1 + 2)  # cells whose weights change
+    b0, b1 = max(0, c0 - 2), min(nx, c1 + 2)
+    s0, s1 = max(0, a0 - 2), min(ny, a1 + 2)  # the costs they need
+    t0, t1 = max(0, b0 - 2), min(nx, b1 + 2)
+    sub = np.empty((s1 - s0, t1 - t0, w.shape[2]))
+    # off the sub-array counts as impassable, which is right only at the grid's edge,
+    # and the rows and columns kept are at least 2 cells away from any other side
+    _edge_weights(cost[s0:s1, t0:t1], res, sub)
+    w[a0:a1, b0:b1] = sub[a0 - s0 : a1 - s0, b0 - t0 : b1 - t0]
 
 
 def make_planner(scenario: Scenario, seed: int = 0) -> Planner:

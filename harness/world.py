@@ -16,9 +16,14 @@ Geometry
     * The chair is ``harness/assets/wheelchair.urdf`` (see its header). Its
       pose is the drive-axle midpoint projected on the floor and the heading
       of the chair's x axis. A scenario whose ``chair`` block changes the
-      geometry (length, width, rear overhang, wheel radius, track, mass) gets
-      a URDF generated for it by :func:`harness.chair_urdf.chair_urdf` (the shipped file is that
+      geometry (length, width, rear overhang, wheel radius, track, mass) or
+      the caster model (``casters: swivel``) gets a URDF generated for it by
+      :func:`harness.chair_urdf.chair_urdf` (the shipped file is that
       function's output for the defaults).
+    * Casters: by default two frictionless spheres fixed to the frame (the
+      chair's only joints are its drive wheels); ``casters: swivel`` gives
+      swivel forks with trailing wheels instead, which drive the same within
+      ~2 mm at about twice the physics cost.
     * Collision filtering (``GROUP_*``): the chair's body, one box over the
       whole footprint 0.05-1.0 m above the floor that contains every wheel,
       meets obstacles only; the wheels (spheres, for one clean rolling
@@ -32,7 +37,9 @@ Geometry
     * Moving obstacles are kinematic cylinders (mass 0) moved with
       ``resetBasePositionAndOrientation`` to ``MovingObstacle.position(t)``
       **before every physics substep**, so contacts see them move smoothly
-      (a teleport of 0.1 m per control step would punch into the chair).
+      (a teleport of 0.1 m per control step would punch into the chair);
+      one that stands (before its ``start_time``, after the end of a ``once``
+      path) is left where it is.
       Position look-ups use a precomputed copy of the path (the same
       arithmetic as ``MovingObstacle.position``, ~1 us instead of ~15 us).
 
@@ -48,12 +55,13 @@ Lidar
 
     Two interchangeable backends (tested to agree: median difference under
     0.1 mm, at most ~2 mm where bullet's convex ray cast grazes a cylinder):
-    ``"analytic"`` (default) intersects the rays with the scenario's exact
-    rectangles and circles in numpy, 5-10x faster than ``"bullet"``, which
-    casts them with ``p.rayTestBatch`` against the pybullet bodies (180 rays,
-    20 obstacles: ~85 us against ~420 us). Where a ray starts inside an
-    obstacle (the chair pressed into it) the analytic backend reads the start
-    distance; bullet sees through that obstacle.
+    ``"analytic"`` intersects the rays with the scenario's exact
+    rectangles and circles in numpy, 5-10x faster than ``"bullet"`` (the
+    default, ``lidar.backend`` of the scenario), which casts them with
+    ``p.rayTestBatch`` against the pybullet bodies (180 rays, 20 obstacles:
+    ~85 us against ~420 us). Where a ray starts inside an obstacle (the chair
+    pressed into it) the analytic backend reads the start distance; bullet
+    sees through that obstacle.
 """
 
 from __future__ import annotations
@@ -111,6 +119,7 @@ _OBSTACLE_MASK = GROUP_CHAIR
 _WHEEL_JOINTS = ("left_wheel_joint", "right_wheel_joint")
 _SWIVEL_JOINTS = ("left_caster_swivel", "right_caster_swivel")
 _CASTER_WHEEL_JOINTS = ("left_caster_wheel_joint", "right_caster_wheel_joint")
+_SPHERE_CASTER_JOINTS = ("left_caster_joint", "right_caster_joint")
 
 LidarBackend = Literal["analytic", "bullet"]
 
@@ -122,7 +131,7 @@ LidarBackend = Literal["analytic", "bullet"]
 class _Mover:
     """Fast position look-up for one :class:`MovingObstacle` (same arithmetic)."""
 
-    __slots__ = ("pts", "cum", "seg", "total", "speed", "start_time", "mode")
+    __slots__ = ("pts", "cum", "seg", "total", "speed", "start_time", "end_time", "mode")
 
     def __init__(self, m: MovingObstacle) -> None:
         pts = np.asarray(m.path, dtype=float)
@@ -134,6 +143,13 @@ class _Mover:
         self.speed = float(m.speed)
         self.start_time = float(m.start_time)
         self.mode = m.mode
+        # It stands at pts[0] until start_time and, in "once" mode, at the end from end_time on.
+        if self.total <= 0 or self.speed <= 0:
+            self.end_time = -math.inf  # never moves
+        elif self.mode == "once":
+            self.end_time = self.start_time + self.total / self.speed
+        else:
+            self.end_time = math.inf
 
     def position(self, t: float) -> tuple[float, float]:
         total = self.total
@@ -272,7 +288,9 @@ class World:
         client: the pybullet physics client id (pass it as ``physicsClientId``).
         chair_id: body id of the chair.
         wheel_joints: joint indices ``(left, right)`` of the drive wheels.
-        caster_joints: joint indices ``(swivel_l, swivel_r, wheel_l, wheel_r)``.
+        caster_joints: joint indices of the casters: ``(left, right)`` fixed
+            joints of the default sphere casters, ``(swivel_l, swivel_r,
+            wheel_l, wheel_r)`` of swivel casters (``chair: {casters: swivel}``).
         static_ids: body ids of the static obstacle compounds.
         moving_ids: body ids of the moving obstacles, in ``scenario.map.moving`` order.
         floor_id: body id of the floor.
@@ -337,6 +355,15 @@ class World:
             raise
 
         self.step_count = 0
+        self._base_step = -1  # step_count of _base_cache
+        self._obstacles_step = -1  # step_count of _obstacles_cache (moving obstacles)
+        self._clearance_step = -1  # step_count of the last clearance() (a lower bound then)
+        self._clearance = 0.0
+        prof = self.profile
+        com_x = self._com_local[0]
+        self._rho = math.hypot(
+            max(prof.front_overhang - com_x, prof.rear_overhang + com_x), 0.5 * prof.width
+        ) + abs(com_x)
         self._target = (0.0, 0.0)  # ramped (v, omega) wheel target after the last substep
         self._last_contact = False
         self._last_scan: np.ndarray | None = None
@@ -449,6 +476,8 @@ class World:
             p.setCollisionFilterGroupMask(bid, -1, GROUP_OBSTACLE, _OBSTACLE_MASK, physicsClientId=cid)
             self.moving_ids.append(bid)
             self._mover_xy.append((x, y))
+        # settled: it will not move again (its body already stands where it stays)
+        self._mover_settled = [mv.end_time == -math.inf for mv in self._movers]
 
     def _build_chair(self) -> None:
         p, cid = self._p, self.client
@@ -471,9 +500,6 @@ class World:
             info = p.getJointInfo(chair, j, physicsClientId=cid)
             names[info[1].decode()] = j
         self.wheel_joints = tuple(names[n] for n in _WHEEL_JOINTS)
-        swivels = [names[n] for n in _SWIVEL_JOINTS]
-        cwheels = [names[n] for n in _CASTER_WHEEL_JOINTS]
-        self.caster_joints = (*swivels, *cwheels)
         for j in self.wheel_joints:
             p.changeDynamics(
                 chair,
@@ -483,31 +509,50 @@ class World:
                 spinningFriction=0.0,
                 physicsClientId=cid,
             )
-        for j in cwheels:
-            p.changeDynamics(
-                chair,
-                j,
-                lateralFriction=CASTER_WHEEL_FRICTION,
-                rollingFriction=0.0,
-                spinningFriction=0.0,
-                physicsClientId=cid,
-            )
         p.changeDynamics(chair, -1, lateralFriction=BODY_FRICTION, physicsClientId=cid)
         # The body meets obstacles only; the wheels meet the floor only.
         p.setCollisionFilterGroupMask(chair, -1, GROUP_CHAIR, GROUP_OBSTACLE, physicsClientId=cid)
-        for j in (*self.wheel_joints, *cwheels):
-            p.setCollisionFilterGroupMask(chair, j, GROUP_WHEEL, GROUP_FLOOR, physicsClientId=cid)
-        for j in swivels:
-            p.setCollisionFilterGroupMask(chair, j, 0, 0, physicsClientId=cid)
-        # Casters: free swivel with a little Coulomb friction, free-rolling wheels.
-        p.setJointMotorControlArray(
-            chair,
-            swivels + cwheels,
-            p.VELOCITY_CONTROL,
-            targetVelocities=[0.0] * 4,
-            forces=[CASTER_SWIVEL_FRICTION] * 2 + [CASTER_ROLL_FRICTION] * 2,
-            physicsClientId=cid,
-        )
+        if self.profile.casters == "sphere":
+            cwheels = [names[n] for n in _SPHERE_CASTER_JOINTS]
+            self.caster_joints = tuple(cwheels)
+            # Fixed spheres, frictionless on the floor: they carry the front, never steer.
+            for j in cwheels:
+                p.changeDynamics(
+                    chair,
+                    j,
+                    lateralFriction=0.0,
+                    rollingFriction=0.0,
+                    spinningFriction=0.0,
+                    physicsClientId=cid,
+                )
+            for j in (*self.wheel_joints, *cwheels):
+                p.setCollisionFilterGroupMask(chair, j, GROUP_WHEEL, GROUP_FLOOR, physicsClientId=cid)
+        else:
+            swivels = [names[n] for n in _SWIVEL_JOINTS]
+            cwheels = [names[n] for n in _CASTER_WHEEL_JOINTS]
+            self.caster_joints = (*swivels, *cwheels)
+            for j in cwheels:
+                p.changeDynamics(
+                    chair,
+                    j,
+                    lateralFriction=CASTER_WHEEL_FRICTION,
+                    rollingFriction=0.0,
+                    spinningFriction=0.0,
+                    physicsClientId=cid,
+                )
+            for j in (*self.wheel_joints, *cwheels):
+                p.setCollisionFilterGroupMask(chair, j, GROUP_WHEEL, GROUP_FLOOR, physicsClientId=cid)
+            for j in swivels:
+                p.setCollisionFilterGroupMask(chair, j, 0, 0, physicsClientId=cid)
+            # Casters: free swivel with a little Coulomb friction, free-rolling wheels.
+            p.setJointMotorControlArray(
+                chair,
+                swivels + cwheels,
+                p.VELOCITY_CONTROL,
+                targetVelocities=[0.0] * 4,
+                forces=[CASTER_SWIVEL_FRICTION] * 2 + [CASTER_ROLL_FRICTION] * 2,
+                physicsClientId=cid,
+            )
         # Drive wheels: velocity servos, holding still until commanded.
         self._wheel_list = list(self.wheel_joints)
         self._torque = float(self.profile.wheel_torque)
@@ -525,6 +570,28 @@ class World:
             float(p.getDynamicsInfo(chair, j, physicsClientId=cid)[0])
             for j in range(p.getNumJoints(chair, physicsClientId=cid))
         )
+
+    def _contact_reach(self, v: float, omega: float, active: list | None = None) -> float:
+        """How much the gap between the chair's body and an obstacle can close in the next ``dt`` [m].
+
+        For a step towards the (clamped) command ``(v, omega)``: every point
+        of the body moves at most ``|v_c| + |w| * rho`` (``rho``: the body's
+        farthest point from the centre of mass plus the latter's offset from
+        the drive axle), where ``|v_c|`` and ``|w|`` are the larger of the
+        measured base speeds now and the wheel targets, which ramp from the
+        present target towards the command within the profile's limits; a
+        moving obstacle that may move during the step (``active``, default
+        all) at most its speed. 1.5 times that (servo overshoot, a push) plus
+        5 cm. :meth:`apply` skips the contact queries of a step that starts
+        farther than this from every obstacle.
+        """
+        (vx, vy, vz), (wx, wy, wz) = self._p.getBaseVelocity(self.chair_id, physicsClientId=self.client)
+        tv, tw = self._target
+        vb = max(abs(tv), abs(v), math.sqrt(vx * vx + vy * vy + vz * vz))
+        wb = max(abs(tw), abs(omega), math.sqrt(wx * wx + wy * wy + wz * wz))
+        movers = self._movers if active is None else [mv for _, mv in active]
+        speed = vb + wb * self._rho + max((mv.speed for mv in movers), default=0.0)
+        return 1.5 * speed * self.dt + 0.05
 
     def _init_lidar(self) -> None:
         lid = self.scenario.lidar
@@ -598,7 +665,13 @@ class World:
         return Command(*self._target)
 
     def _base(self) -> tuple[float, float, float, float, float, float, float]:
-        """The drive-axle midpoint (at axle height) and the base quaternion."""
+        """The drive-axle midpoint (at axle height) and the base quaternion.
+
+        Kept for the current step: the state changes only in :meth:`apply`
+        (pose, scan and clearance all read it every step).
+        """
+        if self._base_step == self.step_count:
+            return self._base_cache
         (cx, cy, cz), (qx, qy, qz, qw) = self._p.getBasePositionAndOrientation(
             self.chair_id, physicsClientId=self.client
         )
@@ -613,7 +686,9 @@ class World:
         az = cz - (
             2 * (qx * qz - qy * qw) * lx + 2 * (qy * qz + qx * qw) * ly + (1 - 2 * (qx * qx + qy * qy)) * lz
         )
-        return ax, ay, az, qx, qy, qz, qw
+        self._base_cache = out = (ax, ay, az, qx, qy, qz, qw)
+        self._base_step = self.step_count
+        return out
 
     def pose(self) -> np.ndarray:
         """True pose ``[x, y, theta]``: the drive-axle midpoint and the heading [m, m, rad]."""
@@ -631,7 +706,7 @@ class World:
         """Measured ``[v, omega]``: forward speed of the axle midpoint [m/s], yaw rate [rad/s]."""
         p, cid = self._p, self.client
         (vx, vy, _), (wx, wy, wz) = p.getBaseVelocity(self.chair_id, physicsClientId=cid)
-        _, (qx, qy, qz, qw) = p.getBasePositionAndOrientation(self.chair_id, physicsClientId=cid)
+        qx, qy, qz, qw = self._base()[3:]
         lx, ly, lz = self._com_local
         # d = axle - com = -R @ com_local; v_axle = v_com + w x d (cancels the seat's pitch wobble)
         dx = -(
@@ -659,8 +734,16 @@ class World:
         ramps towards it within ``a_max`` / ``alpha_max`` from the previous
         target, once per physics substep; the drive wheels are velocity
         servos limited to ``wheel_torque`` [N m]. Moving obstacles advance
-        before every substep. Sets :attr:`last_contact` and advances
-        :attr:`t` by ``dt``.
+        before every substep. Sets :attr:`last_contact` (the chair's body
+        within :data:`CONTACT_TOLERANCE` of an obstacle after any substep)
+        and advances :attr:`t` by ``dt``.
+
+        The contact query runs after every substep, except in a step that
+        starts farther from every obstacle than the chair and the movers can
+        close within ``dt`` (:meth:`_contact_reach`: 5 cm at rest, ~0.4 m at
+        full speed and turn rate), as measured by a :meth:`clearance` call at
+        this step's state (the episode loop makes one every step): no contact
+        can begin there.
 
         Raises:
             EpisodeError: when ``cmd`` is not finite.
@@ -691,30 +774,47 @@ class World:
         movers = self._movers
         ids, zs, xy = self.moving_ids, self._mover_z, self._mover_xy
         t0 = self.t
+        settled = self._mover_settled
+        # Movers that may move during this step; one standing before its start time
+        # or after the end of a "once" path is not touched (its body is already there).
+        t_last = t0 + self.substeps * dtp  # the last substep's tk, computed the same way
+        active = [(i, mv) for i, mv in enumerate(movers) if not settled[i] and t_last > mv.start_time]
+        # Contacts are queried after every substep, unless clearance() measured at this
+        # step's state is too large for anything to touch before the step ends.
+        check = not (
+            self._clearance_step == self.step_count
+            and self._clearance > 0.05
+            and self._clearance > self._contact_reach(cv, cw, active)
+        )
         touched = False
         tol = CONTACT_TOLERANCE
         ident = (0.0, 0.0, 0.0, 1.0)
         for k in range(self.substeps):
-            nv = min(max(cv, v - dv), v + dv)
-            nw = min(max(cw, w - dw), w + dw)
-            if k == 0 or nv != v or nw != w:
-                v, w = nv, nw
-                motors(
-                    chair,
-                    wheels,
-                    vel_ctrl,
-                    targetVelocities=[(v - w * half) / rw, (v + w * half) / rw],
-                    forces=forces,
-                    physicsClientId=cid,
-                )
-            if movers:
+            if k == 0 or v != cv or w != cw:
+                nv = min(max(cv, v - dv), v + dv)
+                nw = min(max(cw, w - dw), w + dw)
+                if k == 0 or nv != v or nw != w:
+                    v, w = nv, nw
+                    motors(
+                        chair,
+                        wheels,
+                        vel_ctrl,
+                        targetVelocities=[(v - w * half) / rw, (v + w * half) / rw],
+                        forces=forces,
+                        physicsClientId=cid,
+                    )
+            if active:
                 tk = t0 + (k + 1) * dtp
-                for i, mv in enumerate(movers):
+                for i, mv in active:
+                    if settled[i]:
+                        continue
                     x, y = mv.position(tk)
                     xy[i] = (x, y)
                     reset(ids[i], (x, y, zs[i]), ident, physicsClientId=cid)
+                    if tk >= mv.end_time:
+                        settled[i] = True
             step(physicsClientId=cid)
-            if not touched:
+            if check and not touched:
                 for c in contacts(bodyA=chair, linkIndexA=-1, physicsClientId=cid):
                     if c[8] <= tol:
                         touched = True
@@ -887,7 +987,11 @@ class World:
                 for c in closest(chair, b, max_distance, linkIndexA=-1, physicsClientId=cid):
                     if c[8] < best:
                         best = c[8]
-        return max(0.0, float(best))
+        out = max(0.0, float(best))
+        # a lower bound of the clearance now, for apply()'s contact queries
+        self._clearance_step = self.step_count
+        self._clearance = out
+        return out
 
     # -------------------------------------------------------------- obstacles
 
@@ -899,12 +1003,20 @@ class World:
                 obs = Obstacles(circles=self._static_circles, boxes=self._static_boxes)
                 self._static_obstacles = obs
             return obs
+        if self._obstacles_step == self.step_count:
+            return self._obstacles_cache
+        if self._obstacles_step >= 0 and self._obstacles_xy == self._mover_xy:
+            self._obstacles_step = self.step_count  # nothing moved since
+            return self._obstacles_cache
         mov = np.array(
             [(x, y, r) for (x, y), r in zip(self._mover_xy, self._mover_r, strict=True)],
             dtype=float,
         ).reshape(-1, 3)
         circles = np.concatenate([self._static_circles, mov], axis=0)
-        return Obstacles(circles=circles, boxes=self._static_boxes)
+        obs = Obstacles(circles=circles, boxes=self._static_boxes)
+        self._obstacles_cache, self._obstacles_step = obs, self.step_count
+        self._obstacles_xy = list(self._mover_xy)
+        return obs
 
 
 __all__ = [

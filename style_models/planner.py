@@ -42,23 +42,25 @@ class PlannerUser:
 
     def __init__(self, config: PlannerUserConfig | None = None) -> None:
         self.config = config or PlannerUserConfig()
+        self._angles: np.ndarray | None = None  # scan angles whose cos and sin are kept
 
     def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
         """Remember the chair's half-width for the look-ahead corridor."""
         self._half_width = 0.5 * scenario.chair.width + 0.05
         self._front = scenario.chair.front_overhang
+        self._angles = None
 
     def act(self, obs: Observation) -> Command:
         """Steer toward the look-ahead point; slow for obstacles and the goal."""
         c = self.config
-        x, y, th = (float(v) for v in obs.pose)
-        pts = obs.preview
+        x, y, th = obs.pose.tolist()
+        pts = obs.preview.tolist()  # Python floats: the same arithmetic, less overhead
         target = pts[-1]
         for p in pts:
             if math.hypot(p[0] - x, p[1] - y) >= c.lookahead:
                 target = p
                 break
-        dx, dy = float(target[0]) - x, float(target[1]) - y
+        dx, dy = target[0] - x, target[1] - y
         lx = math.cos(th) * dx + math.sin(th) * dy
         ly = -math.sin(th) * dx + math.cos(th) * dy
         alpha = math.atan2(ly, lx) if (lx or ly) else 0.0
@@ -77,9 +79,11 @@ class PlannerUser:
         """Speed factor in [0, 1] from the free distance in the corridor ahead."""
         c = self.config
         a = obs.scan_angles
+        if a is not self._angles:  # the same (read-only) array every step of an episode
+            self._angles, self._cos, self._sin = a, np.cos(a), np.sin(a)
         r = obs.scan
-        fx = obs.scan_origin[0] + r * np.cos(a)
-        fy = obs.scan_origin[1] + r * np.sin(a)
+        fx = obs.scan_origin[0] + r * self._cos
+        fy = obs.scan_origin[1] + r * self._sin
         ahead = (fx > 0) & (np.abs(fy) < self._half_width)
         if not ahead.any():
             return 1.0

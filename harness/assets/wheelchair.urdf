@@ -32,14 +32,16 @@
                 clean rolling contact and tracking to 0.1%. World filters the
                 wheels to collide with the floor only, so the sphere's width
                 never touches an obstacle.
-    *_caster_*  real swivel casters: a continuous swivel about z at
-                x = 0.6 m, y = +-0.2 m, and a wheel trailing it by 0.05 m,
-                r = 0.075 m (sphere collision, floor only), on a continuous
-                joint about y. They swing round when the chair reverses and
-                line up tangentially when it turns on the spot. Stable at
-                240, 120, 60 and 30 Hz, so kept instead of frictionless
-                spheres; World adds a little Coulomb friction on the swivel
-                (a velocity motor with a low force limit) against shimmy.
+    *_caster    the front casters (ChairProfile.casters = "sphere", the
+                default): fork and wheel as one r = 0.075 m sphere on a fixed
+                joint, where a trailing caster wheel touches the floor when
+                driving forward (x = 0.55 m, y = +-0.2 m; the
+                swivel axis is at x = 0.6 m). World makes their floor
+                contact frictionless, so they carry the chair's front without
+                steering it, as free swivel casters do. The chair drives the
+                same as with "swivel" casters (within ~2 mm over a 15 s drive,
+                bench/sim_throughput.py) at ~40% of the physics cost: 8 degrees
+                of freedom instead of 12, and no caster-fork dynamics.
 
   Load with flags=URDF_USE_INERTIA_FROM_FILE (pybullet otherwise recomputes
   the inertia from the collision shapes).
@@ -127,33 +129,15 @@
     <axis xyz="0 1 0"/>
   </joint>
 
-  <link name="left_caster_fork">
-    <inertial>
-      <origin xyz="-0.025 0 -0.05" rpy="0 0 0"/>
-      <mass value="0.4"/>
-      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/>
-    </inertial>
-    <visual>
-      <origin xyz="-0.025 0 -0.05" rpy="0 0 0"/>
-      <geometry><box size="0.06 0.05 0.1"/></geometry>
-      <material name="frame"/>
-    </visual>
-  </link>
-  <joint name="left_caster_swivel" type="continuous">
-    <parent link="base_link"/>
-    <child link="left_caster_fork"/>
-    <origin xyz="0.6 0.2 0" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/>
-  </joint>
-  <link name="left_caster_wheel">
+  <link name="left_caster">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0.6"/>
-      <inertia ixx="0.00092375" ixy="0" ixz="0" iyy="0.0016875" iyz="0" izz="0.00092375"/>
+      <mass value="1"/>
+      <inertia ixx="0.00225" ixy="0" ixz="0" iyy="0.00225" iyz="0" izz="0.00225"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
-      <geometry><cylinder radius="0.075" length="0.04"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.075"/></geometry>
       <material name="tyre"/>
     </visual>
     <collision>
@@ -161,40 +145,21 @@
       <geometry><sphere radius="0.075"/></geometry>
     </collision>
   </link>
-  <joint name="left_caster_wheel_joint" type="continuous">
-    <parent link="left_caster_fork"/>
-    <child link="left_caster_wheel"/>
-    <origin xyz="-0.05 0 -0.095" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
+  <joint name="left_caster_joint" type="fixed">
+    <parent link="base_link"/>
+    <child link="left_caster"/>
+    <origin xyz="0.55 0.2 -0.095" rpy="0 0 0"/>
   </joint>
 
-  <link name="right_caster_fork">
-    <inertial>
-      <origin xyz="-0.025 0 -0.05" rpy="0 0 0"/>
-      <mass value="0.4"/>
-      <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/>
-    </inertial>
-    <visual>
-      <origin xyz="-0.025 0 -0.05" rpy="0 0 0"/>
-      <geometry><box size="0.06 0.05 0.1"/></geometry>
-      <material name="frame"/>
-    </visual>
-  </link>
-  <joint name="right_caster_swivel" type="continuous">
-    <parent link="base_link"/>
-    <child link="right_caster_fork"/>
-    <origin xyz="0.6 -0.2 0" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/>
-  </joint>
-  <link name="right_caster_wheel">
+  <link name="right_caster">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0.6"/>
-      <inertia ixx="0.00092375" ixy="0" ixz="0" iyy="0.0016875" iyz="0" izz="0.00092375"/>
+      <mass value="1"/>
+      <inertia ixx="0.00225" ixy="0" ixz="0" iyy="0.00225" iyz="0" izz="0.00225"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
-      <geometry><cylinder radius="0.075" length="0.04"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.075"/></geometry>
       <material name="tyre"/>
     </visual>
     <collision>
@@ -202,10 +167,9 @@
       <geometry><sphere radius="0.075"/></geometry>
     </collision>
   </link>
-  <joint name="right_caster_wheel_joint" type="continuous">
-    <parent link="right_caster_fork"/>
-    <child link="right_caster_wheel"/>
-    <origin xyz="-0.05 0 -0.095" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
+  <joint name="right_caster_joint" type="fixed">
+    <parent link="base_link"/>
+    <child link="right_caster"/>
+    <origin xyz="0.55 -0.2 -0.095" rpy="0 0 0"/>
   </joint>
 </robot>

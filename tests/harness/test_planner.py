@@ -261,6 +261,49 @@ def test_update_dynamic_reroutes_and_blocks():
     assert pl.remaining_length(1.0, 0.6) == pytest.approx(short)
 
 
+HALLWAY = """
+name: hallway
+map:
+  bounds: [0, 0, 12, 3]
+start: [1.0, 1.5, 0.0]
+goal: {x: 11.0, y: 1.5}
+"""
+
+
+def assert_same_field(pl: GridPlanner, ref: GridPlanner) -> None:
+    assert np.array_equal(pl._w, ref._w)
+    assert np.array_equal(pl.cost_to_go, ref.cost_to_go)
+    assert pl._ux == ref._ux and pl._uy == ref._uy and pl._predl == ref._predl
+    assert np.array_equal(pl.connected, ref.connected)
+
+
+def test_moving_obstacle_updates_equal_a_full_rebuild():
+    """A pedestrian walking across the path: each update (edge weights recomputed only
+    around it) gives exactly the field of a planner built from scratch with it, and
+    the plan goes round it wherever it stands; if an update were skipped or the
+    window missed a changed move, the plan would run through the pedestrian."""
+    sc = load(HALLWAY)
+    pl = GridPlanner(sc)
+    infl = pl.grid.inflation
+    straight = pl.remaining_path(2.0, 1.5)
+    assert np.abs(straight[:, 1] - 1.5).max() < 0.05
+    for y in (0.2, 0.8, 1.5, 2.0, 2.8, 1.5):  # steps onto the path, across, and back
+        person = np.array([[6.0, y, 0.25]])
+        pl.update_dynamic(person)
+        grid = OccupancyGrid(sc, exact_range=6 * pl.cost_decay)
+        grid.set_dynamic(person)
+        assert_same_field(pl, GridPlanner(sc, grid=grid))
+        path = pl.remaining_path(2.0, 1.5)
+        gap = np.hypot(path[:, 0] - 6.0, path[:, 1] - y).min() - 0.25
+        assert gap > infl - pl.grid.resolution
+        if abs(y - 1.5) < 0.6:
+            assert np.abs(path[:, 1] - 1.5).max() > 0.3  # it goes round
+    # and gone again: the static field, exactly
+    pl.update_dynamic(None)
+    assert_same_field(pl, GridPlanner(sc))
+    assert np.array_equal(pl.remaining_path(2.0, 1.5), straight)
+
+
 def test_unreachable_behind_static_walls_stands_still():
     sc = load(
         EMPTY.replace(

@@ -60,18 +60,29 @@ def test_shipped_urdf_is_the_generated_default() -> None:
     assert urdf_path().read_text() == chair_urdf(ChairProfile())
 
 
-def test_urdf_loads_with_mass_wheels_casters_and_footprint() -> None:
-    with world(room(start="[3.0, 2.0, 0.0]")) as w:
+@pytest.mark.parametrize("casters", ["sphere", "swivel"])
+def test_urdf_loads_with_mass_wheels_casters_and_footprint(casters: str) -> None:
+    sc = room(start="[3.0, 2.0, 0.0]", chair=f"chair: {{casters: {casters}}}")
+    with world(sc) as w:
         assert w.mass == pytest.approx(120.0, abs=0.5)
         names = [
             p.getJointInfo(w.chair_id, j, physicsClientId=w.client)[1].decode()
             for j in range(p.getNumJoints(w.chair_id, physicsClientId=w.client))
         ]
-        assert sum("caster_swivel" in n for n in names) == 2
-        assert sum("caster_wheel_joint" in n for n in names) == 2
-        assert len(w.wheel_joints) == 2 and len(w.caster_joints) == 4
-        for j in (*w.wheel_joints, *w.caster_joints):
+        for j in w.wheel_joints:
             assert p.getJointInfo(w.chair_id, j, physicsClientId=w.client)[2] == p.JOINT_REVOLUTE
+        if casters == "swivel":
+            assert sum("caster_swivel" in n for n in names) == 2
+            assert sum("caster_wheel_joint" in n for n in names) == 2
+            assert len(w.wheel_joints) == 2 and len(w.caster_joints) == 4
+            for j in w.caster_joints:
+                assert p.getJointInfo(w.chair_id, j, physicsClientId=w.client)[2] == p.JOINT_REVOLUTE
+        else:
+            # fixed frictionless spheres: 2 drive-wheel joints are the only degrees of freedom
+            assert len(names) == 4 and len(w.caster_joints) == 2
+            for j in w.caster_joints:
+                assert p.getJointInfo(w.chair_id, j, physicsClientId=w.client)[2] == p.JOINT_FIXED
+                assert p.getDynamicsInfo(w.chair_id, j, physicsClientId=w.client)[1] == 0.0
         lo, hi = p.getAABB(w.chair_id, -1, physicsClientId=w.client)
         assert hi[0] - lo[0] == pytest.approx(1.0, abs=0.01)
         assert hi[1] - lo[1] == pytest.approx(0.65, abs=0.01)
@@ -92,6 +103,33 @@ def test_custom_chair_geometry_gets_its_own_urdf() -> None:
         assert w.mass == pytest.approx(100.0, abs=0.5)
         drive(w, Command(0.5, 0.0), 1.0)
         assert w.velocity()[0] == pytest.approx(0.5, rel=0.02)
+
+
+def test_sphere_casters_drive_like_swivel_casters() -> None:
+    """The default frictionless sphere casters keep the swivel chair's trajectory (to ~2 mm)."""
+    seq = [
+        (Command(1.0, 0.0), 1.5),
+        (Command(0.0, 1.5), 1.0),
+        (Command(-0.5, 0.0), 1.5),
+        (Command(0.8, -1.2), 1.5),
+        (Command(0.4, 0.8), 2.0),
+        (Command(0.0, -1.0), 2.0),
+        (Command(1.0, 1.5), 2.0),
+        (Command(0.0, 0.0), 1.0),
+    ]
+    poses = {}
+    for casters in ("sphere", "swivel"):
+        sc = room(start="[10.0, 10.0, 0.0]", bounds="[0, 0, 20, 20]", chair=f"chair: {{casters: {casters}}}")
+        with world(sc) as w:
+            out = []
+            for cmd, secs in seq:
+                for _ in range(int(round(secs / w.dt))):
+                    w.apply(cmd)
+                    out.append(w.pose())
+            poses[casters] = np.array(out)
+    a, b = poses["sphere"], poses["swivel"]
+    assert np.hypot(*(a[:, :2] - b[:, :2]).T).max() < 0.005
+    assert np.abs(np.angle(np.exp(1j * (a[:, 2] - b[:, 2])))).max() < math.radians(0.5)
 
 
 def test_close_and_context_manager() -> None:
@@ -230,6 +268,78 @@ def test_driving_into_a_wall_contact_and_clearance() -> None:
         assert before[-2] > 0.0 and min(clear) < 0.005
         assert all(contact[first:])  # pressed against the wall
         assert w.pose()[0] == pytest.approx(3.95 - 0.75, abs=0.02)  # the wall stops it
+
+
+class _Counting:
+    """The pybullet module, counting the calls of some functions (stands in for ``World._p``)."""
+
+    def __init__(self, *names: str) -> None:
+        self.counts = dict.fromkeys(names, 0)
+
+    def __getattr__(self, name: str):
+        f = getattr(p, name)
+        if name not in self.counts:
+            return f
+
+        def counted(*a, **k):
+            self.counts[name] += 1
+            return f(*a, **k)
+
+        return counted
+
+
+@pytest.mark.parametrize("cmd", [Command(1.0, 0.0), Command(0.8, 0.6)])
+def test_contact_queries_are_skipped_only_far_from_obstacles(cmd: Command) -> None:
+    """With clearance() measured each step (as the episode does), apply() skips the
+    per-substep contact queries while nothing can be reached within the step, and
+    finds exactly the same contacts as a world that queries after every substep."""
+    runs = {}
+    for measure in (True, False):
+        sc = room(start="[1.3, 2.0, 0.0]", extra=WALL, bounds="[0, 0, 10, 4]")
+        with world(sc) as w:
+            w._p = counting = _Counting("getContactPoints")
+            flags, queries, clear, reach = [], [], [], []
+            for _ in range(40):
+                if measure:
+                    clear.append(w.clearance())
+                    reach.append(w._contact_reach(cmd.v, cmd.omega))
+                n0 = counting.counts["getContactPoints"]
+                w.apply(cmd)
+                queries.append(counting.counts["getContactPoints"] - n0)
+                flags.append(w.last_contact)
+            runs[measure] = (flags, queries, clear, reach, w.pose())
+    flags, queries, clear, reach, pose = runs[True]
+    assert flags == runs[False][0] and any(flags)
+    assert np.array_equal(pose, runs[False][4])
+    assert reach[0] == pytest.approx(0.05 + 1.5 * 0.1 * (cmd.v + cmd.omega * 0.83), abs=0.01)
+    for q, c, r in zip(queries, clear, reach, strict=True):
+        assert q == 0 if c > r else q > 0
+    assert queries[0] == 0 and sum(q == 0 for q in queries) >= 5  # starts far away
+    assert min(runs[False][1]) > 0  # without a clearance measurement it always looks
+
+
+def test_standing_movers_are_left_alone() -> None:
+    extra = """\
+    moving:
+      - {path: [[1.0, 3.5], [3.0, 3.5]], speed: 1.0, radius: 0.25, start_time: 1.0, mode: once}
+    """
+    sc = room(start="[2.0, 1.5, 0.0]", extra=extra)
+    spec = sc.map.moving[0]
+    with world(sc) as w:
+        w._p = counting = _Counting("resetBasePositionAndOrientation")
+        resets = []
+        for k in range(50):
+            n0 = counting.counts["resetBasePositionAndOrientation"]
+            w.apply(Command(0.0, 0.0))
+            resets.append(counting.counts["resetBasePositionAndOrientation"] - n0)
+            t = (k + 1) * w.dt
+            body = p.getBasePositionAndOrientation(w.moving_ids[0], physicsClientId=w.client)[0]
+            assert body[:2] == pytest.approx(spec.position(t), abs=1e-9)
+            assert w.obstacles().circles[0, :2] == pytest.approx(spec.position(t), abs=1e-9)
+        assert resets[:10] == [0] * 10  # waits until t = 1 s
+        assert resets[10:30] == [w.substeps] * 20  # walks 2 m at 1 m/s
+        assert resets[30:] == [0] * 20  # then stands at the end
+        assert w.obstacles().circles[0, :2] == pytest.approx((3.0, 3.5), abs=1e-12)
 
 
 def test_clearance_nothing_near_returns_max() -> None:
