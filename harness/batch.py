@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from harness.errors import ConfigError, HarnessError
+from harness.errors import ConfigError, HarnessError, StaleResultsError
 from harness.executors import EXECUTORS, make_executor
 from harness.results import EPISODES_DIR, RESULTS_FILE, ResultsWriter, iter_results
 from harness.stats import Cell, cells_from_records
@@ -243,7 +243,7 @@ def _prepare_out(out: Path, specs: Sequence[EpisodeSpec], resume: bool, overwrit
     for eid, rec in done.items():
         spec = planned.get(eid)
         if spec is not None and rec.get("config_hash") not in (None, spec.config_hash):
-            raise HarnessError(
+            raise StaleResultsError(
                 f"{results}: episode {eid!r} was recorded under another configuration (a scenario, "
                 "user or arbiter changed since); resume with the suite as it was, or use a fresh --out"
             )

@@ -99,5 +99,9 @@ class EpisodeError(HarnessError):
         super().__init__(f"{who}{message}{where}")
 
 
+class StaleResultsError(HarnessError):
+    """An output directory to resume holds episodes recorded under another configuration."""
+
+
 class DataError(HarnessError, ValueError):
     """A data file (demonstrations, results, bag) is unreadable or malformed."""

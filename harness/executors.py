@@ -416,22 +416,29 @@ class ProcessExecutor:
                 slots.append(self._start(ctx, tmp, started))
                 started += 1
             self._ready(slots)
+
+            def dispatch(i: int) -> None:
+                """Give slot ``i`` the next pending episode if it is idle."""
+                nonlocal started
+                s = slots[i]
+                while s.spec is None and pending:
+                    spec = pending.popleft()
+                    limit = timeout_for(spec)
+                    try:
+                        s.conn.send((spec, limit))
+                    except (BrokenPipeError, OSError):  # died while idle: replace, retry
+                        self._stop(s, kill=True)
+                        s = slots[i] = self._start(ctx, tmp, started)
+                        started += 1
+                        self._ready([s])
+                        pending.appendleft(spec)
+                        continue
+                    s.spec, s.limit, s.started = spec, limit, time.monotonic()
+                    s.deadline = s.started + limit + self.grace if limit else None
+
             while True:
-                for i, s in enumerate(slots):
-                    while s.spec is None and pending:
-                        spec = pending.popleft()
-                        limit = timeout_for(spec)
-                        try:
-                            s.conn.send((spec, limit))
-                        except (BrokenPipeError, OSError):  # died while idle: replace, retry
-                            self._stop(s, kill=True)
-                            s = slots[i] = self._start(ctx, tmp, started)
-                            started += 1
-                            self._ready([s])
-                            pending.appendleft(spec)
-                            continue
-                        s.spec, s.limit, s.started = spec, limit, time.monotonic()
-                        s.deadline = s.started + limit + self.grace if limit else None
+                for i in range(len(slots)):
+                    dispatch(i)
                 busy = [s for s in slots if s.spec is not None]
                 if not busy:
                     break
@@ -454,6 +461,9 @@ class ProcessExecutor:
                         dead = True
                     if outcome is not None:
                         s.spec = None
+                        # the worker starts its next episode while the caller records this one
+                        # (writing the step log and fsyncing the results line take milliseconds)
+                        dispatch(slots.index(s))
                         yield spec, outcome[0], outcome[1]
                         continue
                     if dead:

@@ -12,6 +12,9 @@ does is chosen by the arbiter's and the user's *labels*:
 - ``risky``: collides in about half of the episodes; ``safe``: never;
 - ``fails``: never reaches the goal;
 - ``slow``: sleeps 0.25 s first (so a batch can be killed half way).
+
+With ``SCTEST_TEST_MARKS`` set to a directory, every episode touches a file
+there named by its episode id as it starts.
 """
 
 from __future__ import annotations
@@ -48,6 +51,10 @@ def fake_episode(
     **_: Any,
 ) -> SimpleNamespace:
     labels = f"{user_name} {arbiter_name}"
+    marks = os.environ.get("SCTEST_TEST_MARKS")
+    if marks:  # a test watches which episodes have started
+        with open(os.path.join(marks, f"{episode_id}".replace("/", "_")), "w"):
+            pass
     if "slow" in labels:
         time.sleep(0.25)
     if "raise" in labels:

@@ -56,6 +56,28 @@ def _assert_same(a: dict[str, dict], b: dict[str, dict], what: str) -> None:
         assert ca == cb, f"{what}: episode {eid} differs; metrics (a, b): {diff}"
 
 
+def test_a_pool_worker_starts_its_next_episode_while_the_caller_records_the_last(tmp_path, monkeypatch):
+    """The pool hands a worker its next episode before yielding the finished one (not after)."""
+    from harness.batch import plan
+    from harness.executors import make_executor
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    monkeypatch.setenv("SCTEST_TEST_MARKS", str(marks))
+    suite_file = write_suite(tmp_path, arbiters=["safe"], seeds=[0], repetitions=1)
+    _, specs = plan(suite_file, check=False)
+    assert len(specs) == 2
+    run = make_executor("process", workers=1, episode_fn=FAKE).run(specs, lambda spec: None)
+    next(run)  # the generator now waits, as it does while the batch writes the record and step log
+    deadline = time.monotonic() + 60
+    while len(list(marks.iterdir())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    started = len(list(marks.iterdir()))
+    rest = list(run)
+    assert started == 2, "the worker sat idle while the caller recorded the previous episode"
+    assert len(rest) == 1
+
+
 def test_serial_and_process_pool_give_identical_results(tmp_path):
     suite = write_suite(tmp_path, arbiters=["safe", "risky"], seeds=[0, 1], repetitions=2)
     s1 = run_suite(suite, tmp_path / "serial", executor="serial", episode_fn=FAKE, check=False)
@@ -469,3 +491,23 @@ def test_shards_split_the_plan_and_together_make_the_whole(tmp_path):
     ids = [r["episode_id"] for r in read_results(tmp_path / "out")]
     assert sorted(ids) == sorted(whole)
     assert main(["batch", str(suite), "--dry-run", "--no-check", "--shard", "4/3"]) == 2
+
+
+def test_the_demo_starts_over_when_its_earlier_run_was_made_under_another_configuration(tmp_path, capsys):
+    """`make demo` after an update: a stale runs/demo is replaced, not an error; a plain resume refuses it."""
+    from harness.demo import main as demo
+    from harness.errors import StaleResultsError
+
+    suite = write_suite(tmp_path, arbiters=["safe"], seeds=[0], repetitions=1)
+    out = tmp_path / "demo"
+    assert demo(["--suite", str(suite), "--out", str(out), "--executor", "serial"]) == 0
+    first = _by_id(out)
+    sc = tmp_path / "sc" / "room_a.yaml"
+    sc.write_text(sc.read_text().replace("time_limit: 10", "time_limit: 12"))  # the scenario changed
+    with pytest.raises(StaleResultsError, match="another configuration"):
+        run_suite(suite, out, executor="serial", resume=True, check=False)
+    capsys.readouterr()
+    assert demo(["--suite", str(suite), "--out", str(out), "--executor", "serial"]) == 0
+    assert "starting over" in capsys.readouterr().out
+    again = _by_id(out)
+    assert set(again) == set(first) and (out / "report.html").exists()
