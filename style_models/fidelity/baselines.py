@@ -37,7 +37,6 @@ import math
 import os
 import sys
 import time
-from collections import deque
 from pathlib import Path
 from typing import IO, Any, Literal
 
@@ -51,6 +50,7 @@ from style_models.demos import Demonstrations
 from style_models.lord import head
 from style_models.lord.features import NOW, ROW
 from style_models.lord.features import driver_features as driver_inputs
+from style_models.lord.user import _History
 
 SCHEMA = "sctest.fidelity-baseline/1"
 WEIGHTS, CARD = "model.pt", "model.json"
@@ -425,32 +425,6 @@ class BaselineConfig(BaseModel):
     k: int = Field(3, ge=1, description="demonstrations of the new person used")
     label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the head")
-
-
-class _History:
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.pose: deque[np.ndarray] = deque(maxlen=n)
-        self.vel: deque[np.ndarray] = deque(maxlen=n)
-        self.joy: deque[np.ndarray] = deque(maxlen=n)
-        self.plan: deque[np.ndarray] = deque(maxlen=n)
-        self.last_joy = np.zeros(2)
-
-    def push(self, obs: Observation) -> None:
-        pose = np.array(obs.pose, dtype=float)
-        if not self.pose:
-            for _ in range(self.n - 1):
-                self.pose.append(pose.copy())
-                self.vel.append(np.zeros(2))
-                self.joy.append(np.zeros(2))
-                self.plan.append(np.array(obs.plan, dtype=float))
-        else:
-            prev = self.pose[-1][2]
-            pose[2] = prev + (pose[2] - prev + math.pi) % (2 * math.pi) - math.pi
-        self.pose.append(pose)
-        self.vel.append(np.array(obs.velocity, dtype=float))
-        self.joy.append(self.last_joy.copy())
-        self.plan.append(np.array(obs.plan, dtype=float))
 
 
 class BaselineUser:

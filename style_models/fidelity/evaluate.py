@@ -39,6 +39,7 @@ import numpy as np
 from harness.errors import ConfigError, DataError
 from style_models.demos import MANIFEST_FILE, Demonstrations
 from style_models.fidelity import figures as FG
+from style_models.lord.evaluate import scenes_of
 
 SYSTEMS = ("lord", "lord-paper", "bc", "cvae")
 
@@ -78,22 +79,6 @@ def parse_new_person(text: str) -> tuple[str, str, dict[str, Any]]:
     else:
         spec = rest
     return label.strip(), spec.strip(), params
-
-
-def scenes_of(demos: Demonstrations, split: str) -> list[Any]:
-    """The dataset's scenes of ``split`` from its manifest (``style_models.recording.Scene``)."""
-    from style_models.recording import ROOT, Scene
-
-    out = []
-    for d in demos.info.get("scenes_detail", []):
-        if d.get("split") != split:
-            continue
-        d = dict(d)
-        p = Path(d["scenario"])
-        d["scenario"] = str(p if p.is_absolute() else ROOT / p)
-        d["start"], d["goal"] = tuple(d["start"]), tuple(d["goal"])
-        out.append(Scene(**d))
-    return out
 
 
 class Scenes:

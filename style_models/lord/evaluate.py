@@ -102,13 +102,13 @@ def teacher_forced(model: Any, card: dict[str, Any], demos: Demonstrations, spli
 # --------------------------------------------------------------------------- in the loop
 
 
-def test_scenes(demos: Demonstrations) -> list[Any]:
-    """The dataset's held-out scenes, from its manifest."""
+def scenes_of(demos: Demonstrations, split: str = "test") -> list[Any]:
+    """The dataset's scenes of ``split`` (``train`` or ``test``), from its manifest."""
     from style_models.recording import ROOT, Scene
 
     out = []
     for d in demos.info.get("scenes_detail", []):
-        if d.get("split") != "test":
+        if d.get("split") != split:
             continue
         d = dict(d)
         p = Path(d["scenario"])
@@ -116,6 +116,11 @@ def test_scenes(demos: Demonstrations) -> list[Any]:
         d["start"], d["goal"] = tuple(d["start"]), tuple(d["goal"])
         out.append(Scene(**d))
     return out
+
+
+def test_scenes(demos: Demonstrations) -> list[Any]:
+    """The dataset's held-out scenes, from its manifest."""
+    return scenes_of(demos, "test")
 
 
 def record_users(users: list[tuple[str, dict[str, Any], str]], scenes: list[Any], seeds: int,

@@ -9,8 +9,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from style_models.lord.config import LordConfig
 from style_models.lord import head as H
+from style_models.lord.config import LordConfig
 from style_models.lord.features import WINDOW_FEATURES, driver_width
 
 
