@@ -4,7 +4,7 @@
     python -m style_models.lord.pretrained --demos data/lord-persons   # reuse a recording
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
-out; seed 1, about 6 min with two jobs), trains on six of them (``none``,
+out; seed 1, about 8 min with two jobs on a busy machine), trains on six of them (``none``,
 ``sinusoid``, ``tremor``, ``drift``, ``slow``, ``laggy`` styles) and keeps
 five unseen for the few-shot figure (K = 3): ``gentle_weaver`` (another
 amplitude), ``quick_weaver`` (another frequency), ``shaky_weaver`` (a
@@ -14,6 +14,7 @@ composition), and ``spastic`` and ``noisy`` (styles the model never saw).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -31,7 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--demos", default="data/lord-persons", help="dataset directory (recorded when missing)")
     p.add_argument("--out", default=str(OUT))
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="recording worker processes (default: all cores; the data does not depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
     args = p.parse_args(argv)
     import torch
