@@ -317,6 +317,30 @@ def targets(
     return t
 
 
+def _train_one_baseline(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
+    """A worker process's share of :func:`_train_baselines_parallel` (one thread, like the caller)."""
+    import torch
+
+    from style_models.fidelity.baselines import train_baseline
+
+    torch.set_num_threads(1)
+    kind, demos_path, persons, cfg, out = job
+    return str(train_baseline(kind, load_demos(demos_path), persons, cfg, out, stream=None))  # type: ignore[arg-type]
+
+
+def _train_baselines_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int) -> None:
+    """Train baselines in ``jobs`` processes.
+
+    Each is deterministic for its seed, so the models are the same as trained
+    one after the other (``train_baseline`` then finds and reuses them).
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(jobs_list)), mp_context=mp.get_context("spawn")) as ex:
+        list(ex.map(_train_one_baseline, jobs_list))
+
+
 def evaluate(
     models: Sequence[str | Path],
     demos_path: str | Path,
@@ -483,6 +507,19 @@ def evaluate(
             fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
     person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
 
+    from style_models.fidelity.baselines import baseline_config
+
+    extra = {"epochs": baseline_epochs} if baseline_epochs else {}
+    if jobs > 1 and baselines:
+        # every model's baselines at once, one process each (the loop below then reuses them)
+        todo = [(b, str(demos_path), list(trained), baseline_config(card["config"], **extra),
+                 str(out / "baselines" / f"model{mi}" / b)) for mi, (_, _, card) in enumerate(loaded)
+                for b in baselines]
+        t0 = time.perf_counter()
+        _log(stream, f"training {len(todo)} baselines, {min(jobs, len(todo))} at a time")
+        _train_baselines_parallel(todo, jobs)
+        timings["train_baselines_parallel_s"] = time.perf_counter() - t0
+
     per_model: list[dict[str, Any]] = []
     gens: list[Demonstrations | None] = []
     scene_cache = Scenes(demos)
@@ -491,11 +528,10 @@ def evaluate(
         mres: dict[str, Any] = {"dir": str(mdir), "seed": int(card["config"].get("seed", 0))}
         # baselines of the same capacity and seed
         bdirs: dict[str, Path] = {}
-        from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, baseline_config, train_baseline
+        from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
 
         for b in baselines:
             t0 = time.perf_counter()
-            extra = {"epochs": baseline_epochs} if baseline_epochs else {}
             cfg = baseline_config(card["config"], **extra)
             bdirs[b] = train_baseline(b, demos, trained, cfg, out / "baselines" / tag / b, stream=None)
             timings[f"{tag}_train_{b}_s"] = time.perf_counter() - t0

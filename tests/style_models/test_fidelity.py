@@ -371,3 +371,19 @@ def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_
     assert r["ade"] < 0.1 and r["ade"] < 0.5 * cv["ade"], (r["ade"], cv["ade"])
     np.testing.assert_allclose(r["episode"].pose[0], ep.pose[31])
     assert rollout(Replay(), ep, sc, planner, prefix=len(ep)) is None
+
+
+def test_baselines_trained_in_parallel_equal_those_trained_one_after_the_other(run, demos_dir, tmp_path):
+    """`--jobs 2` trains the baselines in two processes; the models are the same, tensor for tensor."""
+    from style_models.fidelity.evaluate import _train_baselines_parallel
+
+    out, _ = run
+    jobs = []
+    for b in ("bc", "cvae"):
+        card = json.loads((out / "baselines" / "model0" / b / "model.json").read_text())
+        jobs.append((b, str(demos_dir), card["persons"], card["config"], str(tmp_path / b)))
+    _train_baselines_parallel(jobs, 2)
+    for b in ("bc", "cvae"):
+        a = torch.load(out / "baselines" / "model0" / b / "model.pt", weights_only=True)
+        c = torch.load(tmp_path / b / "model.pt", weights_only=True)
+        assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a), b
