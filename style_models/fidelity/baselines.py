@@ -50,6 +50,7 @@ from style_models.demos import Demonstrations
 from style_models.lord import head
 from style_models.lord.features import NOW, ROW
 from style_models.lord.features import driver_features as driver_inputs
+from style_models.lord.features import driver_samples as lord_driver_samples
 from style_models.lord.user import _History
 
 SCHEMA = "sctest.fidelity-baseline/1"
@@ -66,9 +67,8 @@ def driver_samples(
 ) -> dict[str, np.ndarray]:
     """Inputs ``x``, previous and target deflections, person index ``y`` and episode of every step.
 
-    Frame ``j`` of a dataset holds pose ``j`` and the plan seen at pose
-    ``j-1``, so the plan of history row ``j`` is frame ``j+1``'s and the
-    target (the deflection of step ``k``) frame ``k+1``'s.
+    The LORD driver's samples (``style_models.lord.features.driver_samples``)
+    with the person and episode of each.
     """
     w = demos.windows(history + 1, 1, form="paper", pad=history, split=split, labels=persons)
     if len(w) == 0:
@@ -79,23 +79,8 @@ def driver_samples(
             "y": np.zeros(0, int),
             "episode": np.zeros(0, int),
         }
-    ix = w.starts[:, None] + np.arange(history + 1)[None, :]
-    f = w.frames
-    x = driver_inputs(
-        f["pose"][ix[:, :-1]],
-        f["velocity"][ix[:, :-1]],
-        f["joystick"][ix[:, :-1]],
-        f["plan"][ix[:, 1:]],
-        f["preview"][ix[:, -1]],
-        demos.goal[w.episode],
-    )
-    return {
-        "x": x,
-        "prev": f["joystick"][ix[:, -2]].astype(np.float32),
-        "target": f["joystick"][ix[:, -1]].astype(np.float32),
-        "y": w.y,
-        "episode": w.episode,
-    }
+    x, prev, target = lord_driver_samples(w)
+    return {"x": x, "prev": prev, "target": target, "y": w.y, "episode": w.episode}
 
 
 def encoder_windows(
