@@ -101,7 +101,8 @@ def measure_executors(suite: Any, workers: int, tmp: Path, rounds: int) -> dict[
     out: dict[str, Any] = {"episodes": n, "cells": len(suite.cells()), "workers": workers, "rounds": rounds}
     executors = {
         "serial": SerialExecutor(),
-        "process": ProcessExecutor(workers),
+        "process": ProcessExecutor(workers),  # the default: a forkserver on Linux
+        "process_spawn": ProcessExecutor(workers, start_method="spawn"),  # each worker re-imports
         "ray": RayExecutor(workers=workers),
     }
     t0 = time.perf_counter()
@@ -159,7 +160,7 @@ def measure_executors(suite: Any, workers: int, tmp: Path, rounds: int) -> dict[
         )
     base = _metrics(tmp / "serial")
     out["identical"] = {}
-    for k in ("process", "ray"):
+    for k in ("process", "process_spawn", "ray"):
         other = _metrics(tmp / k)
         diffs = [
             f"{eid}: {m} {v!r} vs {other.get(eid, {}).get(m)!r}"
@@ -178,6 +179,9 @@ def measure_executors(suite: Any, workers: int, tmp: Path, rounds: int) -> dict[
     out["speedup_ray_vs_serial"] = runs["ray"]["eps_per_s_with_init"] / runs["serial"]["eps_per_s"]
     out["ray_vs_process"] = ray_vs
     out["ray_vs_process_excluding_start"] = runs["ray"]["eps_per_s"] / runs["process"]["eps_per_s"]
+    out["start_method"] = executors["process"].start_method
+    out["speedup_process_spawn_vs_serial"] = runs["process_spawn"]["eps_per_s"] / runs["serial"]["eps_per_s"]
+    out["process_vs_process_spawn"] = runs["process"]["eps_per_s"] / runs["process_spawn"]["eps_per_s"]
     return out
 
 
@@ -349,7 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"speedup process/serial {ex['speedup_process_vs_serial']:.2f}x, ray/serial "
         f"{ex['speedup_ray_vs_serial']:.2f}x, ray/process {ex['ray_vs_process']:.2f} "
-        f"({ex['ray_vs_process_excluding_start']:.2f} without Ray's start); identical results: "
+        f"({ex['ray_vs_process_excluding_start']:.2f} without Ray's start); pool with spawn "
+        f"{ex['speedup_process_spawn_vs_serial']:.2f}x serial ({ex['start_method']} / spawn "
+        f"{ex['process_vs_process_spawn']:.2f}); identical results: "
         f"{ex['identical']}"
     )
     print(f"targets met: {met}")

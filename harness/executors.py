@@ -230,9 +230,24 @@ class SerialExecutor:
 
 
 def _die_with_parent() -> None:
-    """Linux: SIGKILL this process when its parent exits (a killed batch leaves no hung worker)."""
+    """Linux: SIGKILL this process when its parent exits (a killed batch leaves no hung worker).
+
+    A forkserver's worker holds the server's "runner alive" pipe, which keeps
+    the server running while any worker lives: the worker closes it, so the
+    server exits with the runner and the kernel then kills the worker, even
+    one stuck inside C code.
+    """
     if not sys.platform.startswith("linux"):
         return
+    try:
+        from multiprocessing import forkserver
+
+        fd = getattr(forkserver._forkserver, "_forkserver_alive_fd", None)
+        if fd is not None and mp.current_process()._parent_pid != os.getppid():  # forked by a server
+            forkserver._forkserver._forkserver_alive_fd = None
+            os.close(fd)
+    except (AttributeError, OSError):
+        pass
     try:
         import ctypes
 
@@ -303,6 +318,25 @@ class _Slot:
     started: float = 0.0
 
 
+#: Modules a forkserver loads for its workers when the runner itself has imported them.
+PRELOAD = (
+    "numpy",
+    "pybullet",
+    "torch",
+    "casadi",
+    "osqp",
+    "scipy.sparse",
+    "harness.episode",
+    "harness.world",
+    "style_models.lord.user",
+)
+
+
+def default_start_method() -> str:
+    """``forkserver`` where the platform has it (Linux), else ``spawn``."""
+    return "forkserver" if sys.platform.startswith("linux") else "spawn"
+
+
 def default_workers() -> int:
     """The cores this process may use."""
     try:
@@ -320,10 +354,16 @@ class ProcessExecutor:
     Args:
         workers: number of worker processes (default: every core this process may use).
         episode_fn: see :func:`execute`.
-        start_method: multiprocessing start method; default ``spawn``: safe
-            when the parent has threads (Ray's, a GUI's), and a worker is the
-            runner's own child, so the kernel kills it when the runner dies
-            (``PR_SET_PDEATHSIG``), even mid-episode.
+        start_method: multiprocessing start method. Default on Linux
+            ``forkserver``: a server process imports the heavy modules the
+            runner has loaded (pybullet, torch, casadi, ...) once, and every
+            worker is forked from it, so a worker (a replacement after a
+            timeout included) starts in milliseconds instead of re-importing
+            them for seconds; like ``spawn`` (the default elsewhere) it is
+            safe when the runner has threads (Ray's, a GUI's). Either way a
+            worker dies with the runner, even mid-episode (Linux
+            ``PR_SET_PDEATHSIG`` on its parent; a forkserver exits with the
+            runner).
         grace: extra seconds past an episode's limit before its worker is killed.
     """
 
@@ -340,11 +380,15 @@ class ProcessExecutor:
         if self.workers < 1:
             raise HarnessError(f"workers must be >= 1, got {workers}")
         self.episode_fn = episode_fn
-        self.start_method = start_method or "spawn"
+        self.start_method = start_method or default_start_method()
         self.grace = grace
 
     def _context(self) -> Any:
-        return mp.get_context(self.start_method)
+        ctx = mp.get_context(self.start_method)
+        if self.start_method == "forkserver":
+            # no effect once this process's forkserver runs (it keeps what it loaded first)
+            ctx.set_forkserver_preload([__name__] + [m for m in PRELOAD if m in sys.modules])
+        return ctx
 
     def _start(self, ctx: Any, tmp: str, n: int) -> _Slot:
         parent, child = ctx.Pipe(duplex=True)
@@ -381,7 +425,7 @@ class ProcessExecutor:
                 s.proc.join(timeout=5)
                 raise HarnessError(
                     f"a worker process failed to start (exit code {s.proc.exitcode}; its error is printed "
-                    "above). With the default 'spawn' start method, workers re-import the main script: "
+                    "above). Workers re-import the main script (start methods 'forkserver' and 'spawn'): "
                     'run it from a file (not stdin) and guard it with `if __name__ == "__main__":`'
                 )
 

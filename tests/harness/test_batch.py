@@ -240,17 +240,23 @@ def test_a_killed_batch_leaves_no_worker_behind_even_a_hung_one(tmp_path):
     proc = subprocess.Popen(args, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     workers: list[int] = []
+    helpers: list[int] = []
     while len(workers) < 2 and time.monotonic() < deadline:
+        # spawned workers are the batch's children; forkserver ones the forkserver's
+        helpers = [p for p in _children(proc.pid) if "forkserver" in _cmdline(p)]
         workers = [p for p in _children(proc.pid) if "spawn_main" in _cmdline(p)]
+        workers += [p for h in helpers for p in _children(h)]
         time.sleep(0.1)
     assert len(workers) >= 2, "the workers did not start"
     time.sleep(1.0)  # both are now inside their hung episode
+    workers += helpers
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     deadline = time.monotonic() + 20
     while any(_alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(_alive(p) for p in workers), "orphaned workers outlived the killed batch"
+    left = [(p, _cmdline(p)[:80]) for p in workers if _alive(p)]
+    assert not left, f"orphaned workers outlived the killed batch: {left}"
 
 
 def test_resume_refuses_results_recorded_under_another_configuration(tmp_path):
