@@ -87,6 +87,16 @@ PERSONS: dict[str, Person] = {
     "noisy": Person(
         ("noisy",), {"noisy": {"p": 0.15}}, 0.05, "a component replaced at random 15% of the time"
     ),
+    "fast_weaver": Person(
+        ("sinusoid",), {"sinusoid": {"amplitude": 0.5, "frequency": 0.35}}, 0.05,
+        "the weaver's sinusoid at 0.35 Hz: with the weaver, spans the weaving frequencies",
+    ),
+    "mild_tremor": Person(
+        ("tremor",),
+        {"tremor": {"amplitude": (0.12, 0.2), "band": (3.0, 3.5), "on_time": 10.0, "off_time": 1.0}},
+        0.05,
+        "a milder, slower 3-3.5 Hz tremor, nearly always on",
+    ),
     "gentle_weaver": Person(
         ("sinusoid",), {"sinusoid": {"amplitude": 0.3}}, 0.05, "the weaver's sinusoid at 60% of its amplitude"
     ),

@@ -2,6 +2,8 @@
 
     python -m style_models.lord.pretrained                     # record the persons, then train
     python -m style_models.lord.pretrained --demos data/lord-persons   # reuse a recording
+    python -m style_models.lord.pretrained --persons steady,weaver,tremor,veer,cautious,laggy,\
+        fast_weaver,mild_tremor --demos data/lord-persons13 --out runs/model8   # a wider population
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
 out; seed 1, about 8 min with two jobs on a busy machine), trains on six of them (``none``,
@@ -32,6 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--demos", default="data/lord-persons", help="dataset directory (recorded when missing)")
     p.add_argument("--out", default=str(OUT))
+    p.add_argument("--persons", default=",".join(PERSONS),
+                   help="persons to train on (default: the shipped model's six); the unseen persons "
+                   f"({', '.join(UNSEEN)}) not among them are recorded too and kept for the few-shot figure")
+    p.add_argument("--seed", type=int, default=0, help="training seed (the shipped model: 0)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="recording worker processes (default: all cores; the data does not depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
@@ -39,11 +45,13 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
+    persons = [x.strip() for x in args.persons.split(",") if x.strip()]
+    unseen = [x for x in UNSEEN if x not in persons]
     demos = Path(args.demos)
     if not (demos / "demos.npz").exists():
         from harness.cli import main as sctest
 
-        users = ",".join(f"person={x}" for x in PERSONS + UNSEEN)
+        users = ",".join(f"person={x}" for x in persons + unseen)
         rc = sctest(["demos", "generate", "--users", users, "--per-user", str(SCENES), "--test-fraction", "0.25",
                      "--seed", str(SEED), "--out", str(demos), "--jobs", str(args.jobs)])
         if rc:
@@ -51,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
-    card = train(demos, args.out, LordConfig.model_validate(SETTINGS))
+    settings = {**SETTINGS, "persons": persons, "eval_few_shot": unseen, "seed": args.seed}
+    card = train(demos, args.out, LordConfig.model_validate(settings))
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0
 
