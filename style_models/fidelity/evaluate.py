@@ -317,28 +317,36 @@ def targets(
     return t
 
 
-def _train_one_baseline(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
-    """A worker process's share of :func:`_train_baselines_parallel` (one thread, like the caller)."""
+def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
+    """A worker process's share of :func:`_train_parallel` (one thread, like the caller)."""
     import torch
-
-    from style_models.fidelity.baselines import train_baseline
 
     torch.set_num_threads(1)
     kind, demos_path, persons, cfg, out = job
+    if kind == "lord":
+        from style_models.lord.config import LordConfig
+        from style_models.lord.train import train
+
+        train(load_demos(demos_path), out, LordConfig.model_validate(cfg), stream=None, evaluate=False)
+        return out
+    from style_models.fidelity.baselines import train_baseline
+
     return str(train_baseline(kind, load_demos(demos_path), persons, cfg, out, stream=None))  # type: ignore[arg-type]
 
 
-def _train_baselines_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int) -> None:
-    """Train baselines in ``jobs`` processes.
+def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int) -> None:
+    """Train LORD seeds and baselines in ``jobs`` processes, in the order given.
 
     Each is deterministic for its seed, so the models are the same as trained
-    one after the other (``train_baseline`` then finds and reuses them).
+    one after the other (the caller then finds and reuses them).
     """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
+    if not jobs_list:
+        return
     with ProcessPoolExecutor(max_workers=min(jobs, len(jobs_list)), mp_context=mp.get_context("spawn")) as ex:
-        list(ex.map(_train_one_baseline, jobs_list))
+        list(ex.map(_train_one, jobs_list))
 
 
 def evaluate(
@@ -429,27 +437,48 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
 
-    # ---- more training seeds
+    # ---- more training seeds, and (with jobs > 1) every model's baselines beside them
+    from style_models.fidelity.baselines import baseline_config
+
+    extra = {"epochs": baseline_epochs} if baseline_epochs else {}
+    pending: list[tuple[Path, dict[str, Any]]] = []  # LORD seeds to train: (dir, config)
     if train_seeds > len(loaded):
         from style_models.lord.config import LordConfig
-        from style_models.lord.train import train
 
         base_cfg = dict(loaded[0][2]["config"])
         used = {int(c["config"].get("seed", 0)) for _, _, c in loaded}
         s = int(base_cfg.get("seed", 0))
-        while len(loaded) < train_seeds:
+        while len(loaded) + len(pending) < train_seeds:
             s += 1
             if s in used:
                 continue
             d = out / "models" / f"seed{s}"
             cfg = LordConfig.model_validate({**base_cfg, "seed": s})
-            if not _same_model(d, cfg.model_dump(), demos.content_hash()):
-                _log(stream, f"training LORD seed {s} -> {d}")
-                t0 = time.perf_counter()
-                train(demos, d, cfg, stream=None, evaluate=False)
-                timings[f"train_lord_seed{s}_s"] = time.perf_counter() - t0
-            model, card = load_model(d)
-            loaded.append((d, model, card))
+            pending.append((d, cfg.model_dump()))
+    configs = [dict(c["config"]) for _, _, c in loaded] + [c for _, c in pending]
+    if jobs > 1 and (len(pending) + len(baselines) * len(configs)) > 1:
+        # one pool for all the training, longest first (a LORD model, then a CVAE, then a BC)
+        todo = [("lord", str(demos_path), list(trained), c, str(d)) for d, c in pending
+                if not _same_model(d, c, demos.content_hash())]
+        todo += [(b, str(demos_path), list(trained), baseline_config(c, **extra),
+                  str(out / "baselines" / f"model{mi}" / b))
+                 for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
+        t0 = time.perf_counter()
+        _log(stream, f"training {len(todo)} models ({', '.join(t[0] for t in todo)}), "
+                     f"{min(jobs, len(todo))} at a time")
+        _train_parallel(todo, jobs)
+        timings["train_parallel_s"] = time.perf_counter() - t0
+    for d, c in pending:
+        if not _same_model(d, c, demos.content_hash()):
+            from style_models.lord.config import LordConfig
+            from style_models.lord.train import train
+
+            _log(stream, f"training LORD seed {c['seed']} -> {d}")
+            t0 = time.perf_counter()
+            train(demos, d, LordConfig.model_validate(c), stream=None, evaluate=False)
+            timings[f"train_lord_seed{c['seed']}_s"] = time.perf_counter() - t0
+        model, card = load_model(d)
+        loaded.append((d, model, card))
 
     held_out = scenes_of(demos, "test")[:scenes] if scenes else scenes_of(demos, "test")
     train_scenes = scenes_of(demos, "train")
@@ -506,19 +535,6 @@ def evaluate(
         for k in ks:
             fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
     person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
-
-    from style_models.fidelity.baselines import baseline_config
-
-    extra = {"epochs": baseline_epochs} if baseline_epochs else {}
-    if jobs > 1 and baselines:
-        # every model's baselines at once, one process each (the loop below then reuses them)
-        todo = [(b, str(demos_path), list(trained), baseline_config(card["config"], **extra),
-                 str(out / "baselines" / f"model{mi}" / b)) for mi, (_, _, card) in enumerate(loaded)
-                for b in baselines]
-        t0 = time.perf_counter()
-        _log(stream, f"training {len(todo)} baselines, {min(jobs, len(todo))} at a time")
-        _train_baselines_parallel(todo, jobs)
-        timings["train_baselines_parallel_s"] = time.perf_counter() - t0
 
     per_model: list[dict[str, Any]] = []
     gens: list[Demonstrations | None] = []

@@ -96,6 +96,8 @@ def run(demos_dir, model_dir, tmp_path_factory):
             "2",
             "--new-person",
             NEW,
+            "--jobs",
+            "2",
         ]
     )
     assert rc == 0
@@ -373,17 +375,21 @@ def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_
     assert rollout(Replay(), ep, sc, planner, prefix=len(ep)) is None
 
 
-def test_baselines_trained_in_parallel_equal_those_trained_one_after_the_other(run, demos_dir, tmp_path):
-    """`--jobs 2` trains the baselines in two processes; the models are the same, tensor for tensor."""
-    from style_models.fidelity.evaluate import _train_baselines_parallel
+def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run, demos_dir, tmp_path):
+    """`--jobs 2` trained the second LORD seed and the baselines in two processes; same tensors here."""
+    from style_models.fidelity.baselines import train_baseline
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
 
     out, _ = run
-    jobs = []
-    for b in ("bc", "cvae"):
-        card = json.loads((out / "baselines" / "model0" / b / "model.json").read_text())
-        jobs.append((b, str(demos_dir), card["persons"], card["config"], str(tmp_path / b)))
-    _train_baselines_parallel(jobs, 2)
-    for b in ("bc", "cvae"):
-        a = torch.load(out / "baselines" / "model0" / b / "model.pt", weights_only=True)
-        c = torch.load(tmp_path / b / "model.pt", weights_only=True)
-        assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a), b
+    made = {"lord": out / "models" / "seed1"} | {b: out / "baselines" / "model0" / b for b in ("bc", "cvae")}
+    demos = Demonstrations.load(demos_dir)
+    for kind, d in made.items():
+        card = json.loads((d / "model.json").read_text())
+        if kind == "lord":
+            train(demos, tmp_path / kind, LordConfig.model_validate(card["config"]), stream=None, evaluate=False)
+        else:
+            train_baseline(kind, demos, card["persons"], card["config"], tmp_path / kind, stream=None)
+        a = torch.load(d / "model.pt", weights_only=True)
+        c = torch.load(tmp_path / kind / "model.pt", weights_only=True)
+        assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a), kind
