@@ -226,9 +226,33 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64) -
     reach = {u: float(np.mean(lord.end_reason[lord.label == u] == "goal")) for u in users}
     reach_syn = {lab: float(np.mean(synthetic.end_reason[(synthetic.label == lab) & (synthetic.split == "test")]
                                     == "goal")) for lab in labels}
+    # target (d) is about obstacle-free scenes
+    free = np.isin(lord.scene, obstacle_free_scenes(synthetic))
+    reach_free = {u: {"episodes": int(np.sum(free & (lord.label == u))),
+                      "rate": float(np.mean(lord.end_reason[free & (lord.label == u)] == "goal"))
+                      if np.any(free & (lord.label == u)) else math.nan} for u in users}
     return {"classifier_ceiling": ceiling, "classifier": classifier, "distance": distance,
             "spectral_peak": spectral, "reach_and_stop": reach, "reach_and_stop_synthetic": reach_syn,
-            "window": length}
+            "reach_and_stop_obstacle_free": reach_free, "window": length}
+
+
+def obstacle_free_scenes(demos: Demonstrations) -> list[str]:
+    """Ids of the dataset's scenes whose scenario has no obstacle (walls, boxes, cylinders, doorways, movers)."""
+    from harness.scenario import load_scenario
+
+    out, seen = [], {}
+    for sc in scenes_of(demos, "train") + scenes_of(demos, "test"):
+        if sc.scenario not in seen:
+            try:
+                m = load_scenario(sc.scenario, check=False).map
+            except Exception:  # a dataset recorded elsewhere: the scene does not count as free
+                seen[sc.scenario] = False
+            else:
+                seen[sc.scenario] = not any(getattr(m, k) for k in ("walls", "boxes", "cylinders", "doorways",
+                                                                       "moving"))
+        if seen[sc.scenario]:
+            out.append(sc.id)
+    return out
 
 
 def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out: Path, *,
@@ -268,6 +292,11 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     return ev
 
 
+def _free(il: dict[str, Any], user: str) -> str:
+    f = il.get("reach_and_stop_obstacle_free", {}).get(user)
+    return f"{f['rate']:.2f} of {f['episodes']}" if f and f["episodes"] else "-"
+
+
 def format_figures(card: dict[str, Any]) -> str:
     """The model card's figures as Markdown (for docs/style-model.md)."""
     ev = card.get("evaluation", {})
@@ -290,7 +319,8 @@ def format_figures(card: dict[str, Any]) -> str:
     if isinstance(il, dict):
         lines += ["", f"In the loop: {len(il['scenes'])} held-out scenes x {il['seeds']} seeds.", "",
                   "| LORD user | imitates | classifier recall (ceiling) | classifier majority | nearest synthetic "
-                  "(d') | own (d') | reach-and-stop (synthetic) |", "|---|---|---|---|---|---|---|"]
+                  "(d') | own (d') | reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |",
+                  "|---|---|---|---|---|---|---|---|"]
         for u, c in il["classifier"].items():
             d = il["distance"].get(u, {})
             want = c["imitates"]
@@ -298,7 +328,7 @@ def format_figures(card: dict[str, Any]) -> str:
             lines.append(f"| {u} | {want} | {c['recall']:.2f} ({il['classifier_ceiling'].get(want, math.nan):.2f}) | "
                          f"{c['predicted']} | {near} ({d.get('to', {}).get(near, math.nan):.1f}) | "
                          f"{d.get('to', {}).get(want, math.nan):.1f} | {il['reach_and_stop'][u]:.2f} "
-                         f"({il['reach_and_stop_synthetic'].get(want, math.nan):.2f}) |")
+                         f"({il['reach_and_stop_synthetic'].get(want, math.nan):.2f}) | {_free(il, u)} |")
         sp = il.get("spectral_peak", {})
         if sp:
             lines += ["", "Sinusoid person's turn-rate spectral peak: " + ", ".join(

@@ -390,3 +390,40 @@ def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
     assert (tmp_path / "model.pt").exists() and "trained 3 persons" in capsys.readouterr().err
     rc = main(["train", "lord", "--demos", str(demos_dir), "--out", str(tmp_path), "--set", "widnow=3"])
     assert rc == 2 and "widnow" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- the model card's in-loop figures
+
+
+def _relabel(demos, names):
+    from style_models.demos import Demonstrations
+
+    eps = []
+    for e in demos.episodes():
+        e.label = names[e.label]
+        eps.append(e)
+    return Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
+
+
+def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
+    """compare() on the synthetic persons' own held-out recordings named as LORD users, then swapped."""
+    from style_models.demos import Demonstrations
+    from style_models.lord.evaluate import compare, obstacle_free_scenes
+
+    syn = Demonstrations.load(demos_dir)
+    held = syn.select(syn.split == "test")
+    assert set(obstacle_free_scenes(syn)) == set(syn.scene)  # open_room only
+    same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32)
+    swap = compare(syn, _relabel(held, {"steady": "lord:weaver", "weaver": "lord:steady", "tremor": "lord:tremor"}),
+                   length=32)
+    for p in PERSONS:
+        d = same["distance"][f"lord:{p}"]
+        assert d["nearest"] == p, d
+        assert same["classifier"][f"lord:{p}"]["recall"] > 0.8, same["classifier"]
+        free = same["reach_and_stop_obstacle_free"][f"lord:{p}"]
+        assert free["episodes"] == int(np.sum(held.label == p))
+        assert free["rate"] == pytest.approx(np.mean(held.end_reason[held.label == p] == "goal"))
+    for u in ("lord:steady", "lord:weaver"):
+        assert swap["distance"][u]["nearest"] != u.split(":")[1], swap["distance"][u]
+        assert swap["classifier"][u]["recall"] < 0.5 * same["classifier"][u]["recall"]
+    assert swap["distance"]["lord:tremor"]["nearest"] == "tremor"
