@@ -334,19 +334,27 @@ def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
     return str(train_baseline(kind, load_demos(demos_path), persons, cfg, out, stream=None))  # type: ignore[arg-type]
 
 
-def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int) -> None:
-    """Train LORD seeds and baselines in ``jobs`` processes, in the order given.
+def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int,
+                    stream: IO[str] | None = None) -> None:
+    """Train LORD seeds and baselines in ``jobs`` processes, started in the order given.
 
     Each is deterministic for its seed, so the models are the same as trained
-    one after the other (the caller then finds and reuses them).
+    one after the other (the caller then finds and reuses them). Each finished
+    model is logged to ``stream`` with its time.
     """
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     if not jobs_list:
         return
+    t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=min(jobs, len(jobs_list)), mp_context=mp.get_context("spawn")) as ex:
-        list(ex.map(_train_one, jobs_list))
+        futs = {ex.submit(_train_one, job): job for job in jobs_list}
+        for n, fut in enumerate(as_completed(futs), 1):
+            fut.result()
+            kind, out = futs[fut][0], futs[fut][4]
+            took = time.perf_counter() - t0
+            _log(stream, f"  trained {kind} -> {out} ({n}/{len(jobs_list)}, {took:.0f} s)")
 
 
 def evaluate(
@@ -466,7 +474,7 @@ def evaluate(
         t0 = time.perf_counter()
         _log(stream, f"training {len(todo)} models ({', '.join(t[0] for t in todo)}), "
                      f"{min(jobs, len(todo))} at a time")
-        _train_parallel(todo, jobs)
+        _train_parallel(todo, jobs, stream)
         timings["train_parallel_s"] = time.perf_counter() - t0
     for d, c in pending:
         if not _same_model(d, c, demos.content_hash()):

@@ -237,7 +237,11 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64) -
 
 
 def obstacle_free_scenes(demos: Demonstrations) -> list[str]:
-    """Ids of the dataset's scenes whose scenario has no obstacle (walls, boxes, cylinders, doorways, movers)."""
+    """Ids of the scenes whose scenario has no obstacle (walls, boxes, cylinders, doorways, movers).
+
+    A scene whose scenario file does not load here does not count as free.
+    """
+    from harness.errors import HarnessError
     from harness.scenario import load_scenario
 
     out, seen = [], {}
@@ -245,7 +249,7 @@ def obstacle_free_scenes(demos: Demonstrations) -> list[str]:
         if sc.scenario not in seen:
             try:
                 m = load_scenario(sc.scenario, check=False).map
-            except Exception:  # a dataset recorded elsewhere: the scene does not count as free
+            except (HarnessError, OSError):  # a dataset recorded elsewhere: the scene does not count as free
                 seen[sc.scenario] = False
             else:
                 seen[sc.scenario] = not any(getattr(m, k) for k in ("walls", "boxes", "cylinders", "doorways",

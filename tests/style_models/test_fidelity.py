@@ -387,7 +387,8 @@ def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run,
     for kind, d in made.items():
         card = json.loads((d / "model.json").read_text())
         if kind == "lord":
-            train(demos, tmp_path / kind, LordConfig.model_validate(card["config"]), stream=None, evaluate=False)
+            cfg = LordConfig.model_validate(card["config"])
+            train(demos, tmp_path / kind, cfg, stream=None, evaluate=False)
         else:
             train_baseline(kind, demos, card["persons"], card["config"], tmp_path / kind, stream=None)
         a = torch.load(d / "model.pt", weights_only=True)

@@ -414,8 +414,8 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
     held = syn.select(syn.split == "test")
     assert set(obstacle_free_scenes(syn)) == set(syn.scene)  # open_room only
     same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32)
-    swap = compare(syn, _relabel(held, {"steady": "lord:weaver", "weaver": "lord:steady", "tremor": "lord:tremor"}),
-                   length=32)
+    swapped = {"steady": "lord:weaver", "weaver": "lord:steady", "tremor": "lord:tremor"}
+    swap = compare(syn, _relabel(held, swapped), length=32)
     for p in PERSONS:
         d = same["distance"][f"lord:{p}"]
         assert d["nearest"] == p, d
