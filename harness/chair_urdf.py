@@ -44,24 +44,31 @@ def chair_urdf(profile: ChairProfile) -> str:
 
     half_pi = "1.5707963267948966"
 
-    def drive_wheel(side: str, sign: float) -> str:
+    def wheel_link(
+        name: str, mass: float, i_r: float, i_a: float, visual: str, rpy: str, collision_r: float
+    ) -> str:
+        """A wheel-like link at its joint: inertia ``i_r, i_a, i_r``, collides as a sphere."""
         return f"""
-  <link name="{side}_wheel">
+  <link name="{name}">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="{g(m_wheel)}"/>
-      <inertia ixx="{g(wi_r)}" ixy="0" ixz="0" iyy="{g(wi_a)}" iyz="0" izz="{g(wi_r)}"/>
+      <mass value="{g(mass)}"/>
+      <inertia ixx="{g(i_r)}" ixy="0" ixz="0" iyy="{g(i_a)}" iyz="0" izz="{g(i_r)}"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="{half_pi} 0 0"/>
-      <geometry><cylinder radius="{g(r)}" length="0.05"/></geometry>
+      <origin xyz="0 0 0" rpy="{rpy}"/>
+      <geometry>{visual}</geometry>
       <material name="tyre"/>
     </visual>
     <collision>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="{g(r)}"/></geometry>
+      <geometry><sphere radius="{g(collision_r)}"/></geometry>
     </collision>
-  </link>
+  </link>"""
+
+    def drive_wheel(side: str, sign: float) -> str:
+        cyl = f'<cylinder radius="{g(r)}" length="0.05"/>'
+        return wheel_link(f"{side}_wheel", m_wheel, wi_r, wi_a, cyl, f"{half_pi} 0 0", r) + f"""
   <joint name="{side}_wheel_joint" type="continuous">
     <parent link="base_link"/>
     <child link="{side}_wheel"/>
@@ -71,7 +78,7 @@ def chair_urdf(profile: ChairProfile) -> str:
 """
 
     def caster(side: str, sign: float) -> str:
-        return f"""
+        fork = f"""
   <link name="{side}_caster_fork">
     <inertial>
       <origin xyz="{g(-0.5 * trail)} 0 -0.05" rpy="0 0 0"/>
@@ -89,23 +96,9 @@ def chair_urdf(profile: ChairProfile) -> str:
     <child link="{side}_caster_fork"/>
     <origin xyz="{g(caster_x)} {g(sign * caster_y)} 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-  </joint>
-  <link name="{side}_caster_wheel">
-    <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="{g(m_cw)}"/>
-      <inertia ixx="{g(ci_r)}" ixy="0" ixz="0" iyy="{g(ci_a)}" iyz="0" izz="{g(ci_r)}"/>
-    </inertial>
-    <visual>
-      <origin xyz="0 0 0" rpy="{half_pi} 0 0"/>
-      <geometry><cylinder radius="{g(rc)}" length="0.04"/></geometry>
-      <material name="tyre"/>
-    </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="{g(rc)}"/></geometry>
-    </collision>
-  </link>
+  </joint>"""
+        cyl = f'<cylinder radius="{g(rc)}" length="0.04"/>'
+        return fork + wheel_link(f"{side}_caster_wheel", m_cw, ci_r, ci_a, cyl, f"{half_pi} 0 0", rc) + f"""
   <joint name="{side}_caster_wheel_joint" type="continuous">
     <parent link="{side}_caster_fork"/>
     <child link="{side}_caster_wheel"/>
@@ -119,23 +112,8 @@ def chair_urdf(profile: ChairProfile) -> str:
         # when driving forward; World makes its contact frictionless
         m = m_fork + m_cw
         i = 0.4 * m * rc * rc
-        return f"""
-  <link name="{side}_caster">
-    <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="{g(m)}"/>
-      <inertia ixx="{g(i)}" ixy="0" ixz="0" iyy="{g(i)}" iyz="0" izz="{g(i)}"/>
-    </inertial>
-    <visual>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="{g(rc)}"/></geometry>
-      <material name="tyre"/>
-    </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="{g(rc)}"/></geometry>
-    </collision>
-  </link>
+        sphere = f'<sphere radius="{g(rc)}"/>'
+        return wheel_link(f"{side}_caster", m, i, i, sphere, "0 0 0", rc) + f"""
   <joint name="{side}_caster_joint" type="fixed">
     <parent link="base_link"/>
     <child link="{side}_caster"/>

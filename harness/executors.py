@@ -243,7 +243,7 @@ def _die_with_parent() -> None:
         from multiprocessing import forkserver
 
         fd = getattr(forkserver._forkserver, "_forkserver_alive_fd", None)
-        if fd is not None and mp.current_process()._parent_pid != os.getppid():  # forked by a server
+        if fd is not None:  # set in a forkserver's child only
             forkserver._forkserver._forkserver_alive_fd = None
             os.close(fd)
     except (AttributeError, OSError):

@@ -447,12 +447,12 @@ def evaluate(
 
     # ---- more training seeds, and (with jobs > 1) every model's baselines beside them
     from style_models.fidelity.baselines import baseline_config
+    from style_models.lord.config import LordConfig
 
+    digest = demos.content_hash()
     extra = {"epochs": baseline_epochs} if baseline_epochs else {}
     pending: list[tuple[Path, dict[str, Any]]] = []  # LORD seeds to train: (dir, config)
     if train_seeds > len(loaded):
-        from style_models.lord.config import LordConfig
-
         base_cfg = dict(loaded[0][2]["config"])
         used = {int(c["config"].get("seed", 0)) for _, _, c in loaded}
         s = int(base_cfg.get("seed", 0))
@@ -467,7 +467,7 @@ def evaluate(
     if jobs > 1 and (len(pending) + len(baselines) * len(configs)) > 1:
         # one pool for all the training, longest first (a LORD model, then a CVAE, then a BC)
         todo = [("lord", str(demos_path), list(trained), c, str(d)) for d, c in pending
-                if not _same_model(d, c, demos.content_hash())]
+                if not _same_model(d, c, digest)]
         todo += [(b, str(demos_path), list(trained), baseline_config(c, **extra),
                   str(out / "baselines" / f"model{mi}" / b))
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
@@ -477,8 +477,7 @@ def evaluate(
         _train_parallel(todo, jobs, stream)
         timings["train_parallel_s"] = time.perf_counter() - t0
     for d, c in pending:
-        if not _same_model(d, c, demos.content_hash()):
-            from style_models.lord.config import LordConfig
+        if not _same_model(d, c, digest):
             from style_models.lord.train import train
 
             _log(stream, f"training LORD seed {c['seed']} -> {d}")
@@ -647,7 +646,7 @@ def evaluate(
         },
         "dataset": {
             "path": str(demos_path),
-            "content_hash": demos.content_hash(),
+            "content_hash": digest,
             "episodes": len(demos),
             "labels": demos.labels,
         },

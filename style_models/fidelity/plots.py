@@ -30,6 +30,14 @@ def _plt() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out, write ``path`` (PNG, 110 dpi) and close ``fig``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _system(row: str) -> str:
     return row.split(":", 1)[0].split("@")[0]
 
@@ -90,11 +98,7 @@ def fig6(result: dict[str, Any], synthetic: Any, gen: Any, scenes: Any, out: Pat
         ax.set_title(f"{p} @ {sid}")
         ax.set_aspect("equal")
         ax.legend(fontsize=6, loc="best")
-    fig.tight_layout()
-    path = out / "fig6_trajectories.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "fig6_trajectories.png")
 
 
 def spectra(result: dict[str, Any], ref: Any, gen: Any, ceiling: Any, out: Path) -> Path | None:
@@ -122,11 +126,7 @@ def spectra(result: dict[str, Any], ref: Any, gen: Any, ceiling: Any, out: Path)
         ax.set_xlabel("Hz")
         ax.legend(fontsize=6)
     axes[0][0].set_ylabel("turn-rate power [(rad/s)^2/Hz]")
-    fig.tight_layout()
-    path = out / "spectra.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "spectra.png")
 
 
 def confusion(result: dict[str, Any], out: Path) -> Path | None:
@@ -159,11 +159,7 @@ def confusion(result: dict[str, Any], out: Path) -> Path | None:
                         color="white" if mat[i, j] > 0.6 else "black",
                     )
         ax.set_title(f"classifier on the {kind}")
-    fig.tight_layout()
-    path = out / "confusion.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "confusion.png")
 
 
 def codes_pca(result: dict[str, Any], out: Path) -> Path | None:
@@ -192,11 +188,7 @@ def codes_pca(result: dict[str, Any], out: Path) -> Path | None:
             textcoords="offset points",
         )
     ax.set_title("style codes, PCA (o trained, ^ few-shot)")
-    fig.tight_layout()
-    path = out / "codes_pca.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "codes_pca.png")
 
 
 def fig5(examples: dict[str, Any], scenes: Any, out: Path) -> Path | None:
@@ -242,11 +234,7 @@ def fig5(examples: dict[str, Any], scenes: Any, out: Path) -> Path | None:
         ax.set_aspect("equal")
         ax.set_title(p)
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    path = out / "fig5_prerecorded.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "fig5_prerecorded.png")
 
 
 def few_shot(result: dict[str, Any], out: Path) -> Path | None:
@@ -290,11 +278,7 @@ def few_shot(result: dict[str, Any], out: Path) -> Path | None:
         ax.set_xlabel("K demonstrations")
         ax.set_title(title)
     axes[0].legend(fontsize=6)
-    fig.tight_layout()
-    path = out / "few_shot.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "few_shot.png")
 
 
 def draw_all(
