@@ -87,10 +87,16 @@ def training(demos: str | None, quick: bool) -> dict:
         d = generate([f"synthetic:person={p}" for p in ("steady", "weaver", "tremor")], scenes, seed=0)
         d.save(tmp / "demos")
         demos = str(tmp / "demos")
-    cfg = LordConfig(stage1_epochs=2, stage2_epochs=2, driver_epochs=2, gen_hidden=128, eval_seeds=0)
+    scenes = 2 if quick else 4
+    cfg = LordConfig(stage1_epochs=2, stage2_epochs=2, driver_epochs=2, gen_hidden=128, eval_seeds=0,
+                     sigma_min=2e-4, dagger_rounds=1, dagger_epochs=2, dagger_scenes=scenes)
     card = train(demos, tmp / "model", cfg, stream=None, evaluate=False)
+    r = card["dagger"][0]
+    episodes = len(card["persons"]) * scenes
     return {"dataset": card["dataset"], "seconds_per_epoch": card["seconds_per_epoch"], "threads": 1,
-            "config": "LordConfig defaults, gen_hidden=128 (the shipped model's sizes)"}
+            "closed_loop": {"episodes": episodes, "seconds": r["seconds"], "driven_steps": r["driven_steps"],
+                            "seconds_per_episode": r["seconds"] / episodes, "jobs": 1},
+            "config": "the shipped model's settings (pretrained.SETTINGS) with 2 epochs a stage"}
 
 
 def main() -> int:
@@ -135,6 +141,11 @@ def main() -> int:
         f"{tr['dataset']['train_windows']} windows, {tr['dataset']['driver_samples']} driver samples): "
         + ", ".join(f"{k} {v:.2f} s" for k, v in tr["seconds_per_epoch"].items())
         + ". Epochs scale linearly with the windows; the shipped model's training time is in its model card.",
+        "",
+        f"Closed-loop round (pybullet, one process): {tr['closed_loop']['seconds']:.1f} s for "
+        f"{tr['closed_loop']['episodes']} episodes ({tr['closed_loop']['driven_steps']} steps), "
+        f"{tr['closed_loop']['seconds_per_episode']:.2f} s per episode; the shipped model drives "
+        "6 persons x 30 scenes.",
         "",
     ]
     perf = ROOT / "docs" / "performance.md"

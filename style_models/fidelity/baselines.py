@@ -172,6 +172,7 @@ def baseline_config(lord_config: dict[str, Any], **kw: Any) -> dict[str, Any]:
         "hidden": int(g("driver_hidden", 256)),
         "layers": int(g("driver_layers", 3)),
         "components": int(g("components", 8)),
+        "sigma_min": float(g("sigma_min", 2e-3)),
         "epochs": int(g("driver_epochs", 30)),
         "batch": int(g("batch", 256)),
         "lr": float(g("lr", 1e-3)),
@@ -271,7 +272,8 @@ def train_baseline(
                 mu, logvar = model.encoder(wn[pick])
                 c = mu + torch.exp(0.5 * logvar) * torch.randn(mu.shape, generator=gen)
                 kl = (0.5 * (mu**2 + logvar.exp() - 1.0 - logvar).sum(1)).mean()
-            nll = head.nll(model.driver(xb, c), target[idx], prev[idx], cfg["components"]).sum(1).mean()
+            nll = head.nll(model.driver(xb, c), target[idx], prev[idx], cfg["components"],
+                           cfg.get("sigma_min", head.SIGMA_MIN)).sum(1).mean()
             loss = nll + cfg["beta"] * kl
             opt.zero_grad()
             loss.backward()
@@ -381,6 +383,7 @@ def conditioning(
                         t,
                         p,
                         cfg["components"],
+                        cfg.get("sigma_min", head.SIGMA_MIN),
                     ).mean()
                 )
                 for i in range(len(persons))
@@ -496,7 +499,8 @@ class BaselineUser:
             out = self.model.driver(xn, self._cond).double().numpy()[0]
         if not np.all(np.isfinite(out)):
             return self._fault(obs, "non-finite network output")
-        j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature)
+        j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
+                        self.cfg.get("sigma_min", head.SIGMA_MIN))
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

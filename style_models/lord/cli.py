@@ -64,7 +64,7 @@ def cmd_train_lord(args: argparse.Namespace) -> int:
     from style_models.lord.train import train
 
     cfg = _config(args)
-    card = train(args.demos, args.out, cfg, evaluate=not args.no_eval, keep_state=args.keep_state)
+    card = train(args.demos, args.out, cfg, evaluate=not args.no_eval, keep_state=args.keep_state, jobs=args.jobs)
     assert card is not None
     print(f"trained {len(card['persons'])} persons ({', '.join(card['persons'])}) in "
           f"{card['training_time_s']:.0f} s -> {args.out}/model.pt, {args.out}/model.json", file=sys.stderr)
@@ -87,4 +87,6 @@ def add(sub: Any) -> None:
     p.add_argument("--no-eval", action="store_true", help="skip the model card's figures")
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes of the closed-loop rounds "
+                   "(dagger_rounds; the numbers do not depend on it)")
     p.set_defaults(func=cmd_train_lord)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -36,12 +38,27 @@ class LordConfig(BaseModel):
     driver_hidden: int = Field(256, ge=8)
     driver_layers: int = Field(3, ge=1)
     components: int = Field(8, ge=1, description="Gaussian components per stick axis of the output head")
+    sigma_min: float = Field(2e-3, gt=0, description="floor of the head's component sigmas [deflection]; "
+                             "the synthetic persons' sigmas sit at it, and sampled at every step it is their "
+                             "jitter (docs/style-model.md)")
     driver_epochs: int = Field(60, ge=1)
     history_noise: float = Field(0.02, ge=0, description="std of the noise on history poses [m] / speeds")
     joystick_noise: float = Field(0.0, ge=0, description="std of the noise on the history's deflections "
                                   "(0.05 made every person hold the stick twice as often in the loop: "
                                   "the hold class needs the exact previous deflection)")
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
+    # ---- closed-loop rounds (DAgger) with the demonstrators as experts (style_models.lord.dagger)
+    dagger_rounds: int = Field(0, ge=0, description="rounds of driving the training scenes with the LORD "
+                               "users and training the driver on their demonstrators' answers (0: none; "
+                               "needs re-runnable synthetic demonstrators)")
+    dagger_epochs: int = Field(15, ge=1, description="driver epochs after each closed-loop round")
+    dagger_scenes: int = Field(30, ge=1, description="training scenes driven per person and round "
+                               "(the first N)")
+    dagger_lr: float = Field(0.5, gt=0, description="driver learning rate in the closed-loop rounds / lr")
+    dagger_near: float = Field(1.0, gt=0, description="keep the closed-loop samples within this distance of "
+                               "the goal [m] (where the creep is; farther the answers only add spread)")
+    dagger_axes: Literal["both", "jx"] = Field("jx", description="stick axes the closed-loop answers teach "
+                                               "(jx: speed only; the turn axis stays the demonstrations')")
     # ---- evaluation after training (in the pybullet loop, on held-out scenes)
     eval_seeds: int = Field(2, ge=0, description="seeds per held-out scene and person (0: no in-loop figures)")
     eval_few_shot: list[str] = Field(default_factory=list, description="unseen labels for the few-shot figure")

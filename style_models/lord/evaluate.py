@@ -83,8 +83,8 @@ def teacher_forced(model: Any, card: dict[str, Any], demos: Demonstrations, spli
             def nll(code: torch.Tensor, xi: torch.Tensor = xi, ti: torch.Tensor = ti,
                     pi: torch.Tensor = pi) -> tuple[float, np.ndarray]:
                 out = model.drive(xi, code.expand(len(xi), -1)).double()
-                v = head.nll(out, ti, pi, cfg.components).mean()
-                return float(v), head.mean(out.numpy(), pi.numpy(), cfg.components)
+                v = head.nll(out, ti, pi, cfg.components, cfg.sigma_min).mean()
+                return float(v), head.mean(out.numpy(), pi.numpy(), cfg.components, cfg.sigma_min)
 
             own, mean = nll(codes[i : i + 1])
             err = np.abs(mean - target[m]).mean(0)

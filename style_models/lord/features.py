@@ -36,6 +36,8 @@ NOW = 2 * 10 + 2 * 8 + 5
 POSE_COLS = (0, 1)
 SPEED_COLS = (4, 5)
 JOY_COLS = (6, 7)
+#: Column of a driver input holding the goal distance (clipped at 5 m), counted from the end.
+GOAL_DISTANCE_COL = -5
 
 
 def driver_width(history: int) -> int:

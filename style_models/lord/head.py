@@ -11,7 +11,8 @@ Per axis the driver emits ``2 + 3 M`` numbers (``M = cfg.components``):
   extrapolate the stick's own history, the "copycat" that is accurate one
   step ahead and unstable in the loop; measured on the tiny configuration:
   one-step error 0.002 but 1.8 m off a straight path);
-* ``M`` raw scales: ``sigma = SIGMA_MIN + softplus(raw - 3)``.
+* ``M`` raw scales: ``sigma = sigma_min + softplus(raw - 3)`` (``sigma_min``: the
+  configuration's floor, default :data:`SIGMA_MIN`).
 
 A draw from a component is a real number clipped to [-1, 1], so the
 likelihood of a deflection at a stop of the stick is the component's mass
@@ -31,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+#: The default floor of the component sigmas (the shipped model's is ``LordConfig.sigma_min``).
 SIGMA_MIN = 2e-3
 #: Component means lie in (-MU_RANGE, MU_RANGE): a little past the stops, so +-1 stays reachable.
 MU_RANGE = 1.1
@@ -45,7 +47,7 @@ def width(components: int) -> int:
     return 2 + 3 * components
 
 
-def parts(out: Any, components: int) -> tuple[Any, Any, Any]:
+def parts(out: Any, components: int, sigma_min: float = SIGMA_MIN) -> tuple[Any, Any, Any]:
     """Logits (..., 2 + M), means (..., M) and sigmas (..., M) of raw outputs (..., 2 + 3M).
 
     Works on torch tensors (training) and numpy arrays (the loop).
@@ -56,16 +58,16 @@ def parts(out: Any, components: int) -> tuple[Any, Any, Any]:
     raw = out[..., 2 + 2 * M :]
     if isinstance(out, np.ndarray):
         mu = MU_RANGE * np.tanh(raw_mu)
-        sigma = SIGMA_MIN + np.logaddexp(0.0, raw - 3.0)
+        sigma = sigma_min + np.logaddexp(0.0, raw - 3.0)
     else:
         import torch
 
         mu = MU_RANGE * torch.tanh(raw_mu)
-        sigma = SIGMA_MIN + torch.nn.functional.softplus(raw - 3.0)
+        sigma = sigma_min + torch.nn.functional.softplus(raw - 3.0)
     return logits, mu, sigma
 
 
-def nll(out: Any, target: Any, prev: Any, components: int) -> Any:
+def nll(out: Any, target: Any, prev: Any, components: int, sigma_min: float = SIGMA_MIN) -> Any:
     """Negative log-likelihood (B, 2) of deflections ``target`` (B, 2) after ``prev`` (B, 2), torch.
 
     Held deflections score the hold class's probability, a release to
@@ -75,7 +77,7 @@ def nll(out: Any, target: Any, prev: Any, components: int) -> Any:
     """
     import torch
 
-    logits, mu, sigma = parts(out, components)
+    logits, mu, sigma = parts(out, components, sigma_min)
     logp = torch.log_softmax(logits, dim=-1)
     t = target[..., None]
     z = (t - mu) / sigma
@@ -89,23 +91,23 @@ def nll(out: Any, target: Any, prev: Any, components: int) -> Any:
     return -torch.where(held, logp[..., 0], torch.where(released, logp[..., 1], moved))
 
 
-def mean(out: np.ndarray, prev: np.ndarray, components: int) -> np.ndarray:
+def mean(out: np.ndarray, prev: np.ndarray, components: int, sigma_min: float = SIGMA_MIN) -> np.ndarray:
     """Expected deflection (B, 2) (components unclipped), numpy."""
-    logits, mu, _ = parts(out, components)
+    logits, mu, _ = parts(out, components, sigma_min)
     p = np.exp(logits - logits.max(-1, keepdims=True))
     p /= p.sum(-1, keepdims=True)
     return p[..., 0] * prev + (p[..., 2:] * mu).sum(-1)
 
 
 def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, components: int,
-           temperature: float = 1.0) -> np.ndarray:
+           temperature: float = 1.0, sigma_min: float = SIGMA_MIN) -> np.ndarray:
     """One deflection per axis from raw outputs ``out`` (2, 2 + 3M) after ``prev`` (2,).
 
     Four draws from ``rng`` per call (a class and a normal per axis), always
     the same four, so a run is reproducible from its seed. ``temperature``
     divides the logits and multiplies the sigmas.
     """
-    logits, mu, sigma = parts(np.asarray(out, dtype=np.float64), components)
+    logits, mu, sigma = parts(np.asarray(out, dtype=np.float64), components, sigma_min)
     logits = logits / temperature
     p = np.exp(logits - logits.max(-1, keepdims=True))
     c = np.cumsum(p, -1)

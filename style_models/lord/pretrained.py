@@ -25,7 +25,8 @@ UNSEEN = ["gentle_weaver", "quick_weaver", "shaky_weaver", "spastic", "noisy"]
 SCENES = 40
 SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
-SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4}
+SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
+            "sigma_min": 2e-4, "dagger_rounds": 1}
 OUT = Path(__file__).resolve().parent.parent / "pretrained"
 
 
@@ -39,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
                    f"({', '.join(UNSEEN)}) not among them are recorded too and kept for the few-shot figure")
     p.add_argument("--seed", type=int, default=0, help="training seed (the shipped model: 0)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                   help="recording worker processes (default: all cores; the data does not depend on it)")
+                   help="recording and closed-loop worker processes (default: all cores; the numbers do not "
+                   "depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
     args = p.parse_args(argv)
     import torch
@@ -60,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     from style_models.lord.train import train
 
     settings = {**SETTINGS, "persons": persons, "eval_few_shot": unseen, "seed": args.seed}
-    card = train(demos, args.out, LordConfig.model_validate(settings))
+    card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0
 

@@ -1,4 +1,4 @@
-"""Training: Stage 1 (latent optimisation, Eq. 1), Stage 2 (encoders, Eq. 2-3), then the driver.
+"""Training: Stage 1 (latent optimisation, Eq. 1), Stage 2 (Eq. 2-3), the driver, closed-loop rounds.
 
     from style_models.lord.train import train
     card = train("data/persons", "models/lord", LordConfig())
@@ -9,6 +9,14 @@ configuration, and its state is saved with the model after each epoch in
 interrupted run started again with the same command resumes from its last
 finished epoch and ends with the same numbers as an uninterrupted one. The
 state files are removed when training ends.
+
+With ``dagger_rounds > 0`` the driver then goes through closed-loop rounds
+(``style_models.lord.dagger``): each round the LORD users drive the
+training scenes in pybullet, their synthetic demonstrators are asked what
+they would have done at every state reached, and the driver trains
+``dagger_epochs`` more epochs on the demonstrations plus the answers near
+the goal. The answers are kept in ``OUT/dagger_data.npz`` until training
+ends, so a resumed run does not drive again.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from style_models.demos import Demonstrations
 from style_models.lord.checkpoint import save_model, write_json
 from style_models.lord.config import LordConfig
 from style_models.lord.features import (
+    GOAL_DISTANCE_COL,
     JOY_COLS,
     POSE_COLS,
     ROW,
@@ -38,7 +47,10 @@ from style_models.lord.head import nll as head_nll
 
 STATE_PT = "train_state.pt"
 STATE_JSON = "train_state.json"
-STAGES = ("stage1", "stage2", "driver")
+STAGES = ("stage1", "stage2", "driver", "dagger")
+DAGGER_NPZ = "dagger_data.npz"
+#: Where a closed-loop round saves the driver for the LORD users to load (removed after the round).
+DAGGER_MODEL = "dagger_model"
 
 
 class Data:
@@ -86,7 +98,8 @@ def _lr_factor(epoch: int, total: int) -> float:
 class Trainer:
     """One training run (see the module docstring)."""
 
-    def __init__(self, demos: Demonstrations, cfg: LordConfig, out: Path, stream: IO[str] | None) -> None:
+    def __init__(self, demos: Demonstrations, cfg: LordConfig, out: Path, stream: IO[str] | None,
+                 jobs: int = 1) -> None:
         import torch
 
         from style_models.lord.nets import LordModel
@@ -97,6 +110,21 @@ class Trainer:
         self.demos = demos
         self.hash = demos.content_hash()
         self.data = Data(demos, cfg)
+        self.jobs = jobs
+        self.labels = {p: sorted(set(demos.user[demos.label == p].tolist())) for p in self.data.persons}
+        self.base_data = (self.data.x, self.data.prev, self.data.target, self.data.xy)
+        self.weights: Any = None  # (m, 2) per-axis loss weights once closed-loop samples are in
+        self.dagger: list[dict[str, Any]] = []  # per round: samples kept, reached, seconds
+        self._dagger_arrays: list[tuple[np.ndarray, ...]] = []
+        if cfg.dagger_rounds:
+            from style_models.lord.dagger import expert_specs
+            from style_models.lord.evaluate import scenes_of
+
+            expert_specs({"labels": self.labels}, self.data.persons)  # fail before any epoch
+            self.dagger_scenes = scenes_of(demos, "train")[: cfg.dagger_scenes]
+            if not self.dagger_scenes:
+                raise DataError("the dataset's manifest lists no training scenes to drive (dagger_rounds > 0 "
+                                "needs a dataset from `sctest demos generate`)")
         torch.manual_seed(cfg.seed)
         self.model = LordModel(cfg, len(self.data.persons))
         self.gen = torch.Generator().manual_seed(cfg.seed)
@@ -107,7 +135,8 @@ class Trainer:
         m.drv_mu.copy_(d.x.mean(0))
         m.drv_sd.copy_(d.x.std(0).clamp_min(1e-3))
         self.content = torch.nn.Parameter(0.05 * torch.randn(len(d.windows), cfg.content_dim, generator=self.gen))
-        self.epochs = {"stage1": cfg.stage1_epochs, "stage2": cfg.stage2_epochs, "driver": cfg.driver_epochs}
+        self.epochs = {"stage1": cfg.stage1_epochs, "stage2": cfg.stage2_epochs, "driver": cfg.driver_epochs,
+                       "dagger": cfg.dagger_rounds * cfg.dagger_epochs}
         self.losses: dict[str, list[dict[str, float]]] = {s: [] for s in STAGES}
         self.done = 0
         self.elapsed = 0.0
@@ -145,7 +174,8 @@ class Trainer:
             groups = [{"params": [*m.generator.parameters(), *m.style_encoder.parameters(),
                                   *m.content_encoder.parameters()], "lr": c.lr}]
         else:
-            groups = [{"params": list(m.driver.parameters()), "lr": c.lr}]
+            lr = c.lr * (c.dagger_lr if stage == "dagger" else 1.0)
+            groups = [{"params": list(m.driver.parameters()), "lr": lr}]
             betas = (0.9, 0.999)
         for g in groups:
             g["base_lr"] = g["lr"]
@@ -166,6 +196,7 @@ class Trainer:
         write_json(self.out / STATE_JSON, {
             "done": self.done, "optimizer_stage": self.opt_stage, "config": self.cfg.model_dump(),
             "dataset_hash": self.hash, "losses": self.losses, "elapsed_s": self.elapsed,
+            "dagger": self.dagger,
         })
 
     def load_state(self) -> bool:
@@ -196,6 +227,9 @@ class Trainer:
         self.done = int(meta["done"])
         self.losses = {s: list(meta["losses"].get(s, [])) for s in STAGES}
         self.elapsed = float(meta.get("elapsed_s", 0.0))
+        self.dagger = list(meta.get("dagger", []))
+        if self.dagger:
+            self._load_dagger_arrays()
         self.opt_stage = meta["optimizer_stage"]
         self.opt = self.make_opt(self.opt_stage)
         self.opt.load_state_dict(blob["optimizer"])
@@ -218,10 +252,17 @@ class Trainer:
             if max_epochs is not None and ran >= max_epochs:
                 return False
             stage, e = self.stage_of(self.done)
+            n = self.epochs[stage]
+            if stage == "dagger":  # rounds of dagger_epochs, each after driving the scenes once
+                n = self.cfg.dagger_epochs
+                r, e = divmod(e, n)
+                if e == 0 and len(self.dagger) == r:
+                    self.dagger_round(r)
+                    self.opt_stage = ""  # a fresh optimiser each round
             if self.opt_stage != stage:
                 self.opt = self.make_opt(stage)
                 self.opt_stage = stage
-            f = _lr_factor(e, self.epochs[stage])
+            f = _lr_factor(e, n)
             for g in self.opt.param_groups:
                 g["lr"] = g["base_lr"] * f
             t0 = time.perf_counter()
@@ -236,9 +277,78 @@ class Trainer:
             self.save_state()
             bar = int(24 * self.done / self.total)
             terms = "  ".join(f"{k} {v:.4g}" for k, v in loss.items() if k != "seconds")
-            self.log(f"[{'#' * bar}{'.' * (24 - bar)}] {stage} {e + 1}/{self.epochs[stage]}  {terms}  ({dt:.1f}s)")
+            self.log(f"[{'#' * bar}{'.' * (24 - bar)}] {stage} {e + 1}/{n}  {terms}  ({dt:.1f}s)")
         self.model.eval()
         return True
+
+    # ------------------------------------------------------------------ closed-loop rounds
+
+    def dagger_round(self, r: int) -> None:
+        """Drive the training scenes with the current driver; add the demonstrators' answers near the goal."""
+        import shutil
+
+        from style_models.lord.dagger import collect
+
+        c = self.cfg
+        t0 = time.perf_counter()
+        tmp = self.out / DAGGER_MODEL
+        self.model.eval()
+        persons = self.data.persons
+        save_model(self.model, {"config": c.model_dump(), "persons": persons, "labels": self.labels}, tmp)
+        self.log(f"closed-loop round {r + 1}/{c.dagger_rounds}: {len(self.data.persons)} persons x "
+                 f"{len(self.dagger_scenes)} training scenes")
+        try:
+            x, prev, target, who, ends = collect(tmp, {"labels": self.labels}, persons, self.dagger_scenes,
+                                                 seed=c.seed * 1000 + r, jobs=self.jobs, stream=self.stream)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        keep = x[:, GOAL_DISTANCE_COL] < c.dagger_near
+        self._dagger_arrays.append((x[keep], prev[keep], target[keep], who[keep]))
+        self._save_dagger_arrays()
+        secs = time.perf_counter() - t0
+        self.elapsed += secs
+        self.dagger.append({"round": r + 1, "samples": int(keep.sum()), "driven_steps": int(len(x)),
+                            "seconds": secs,
+                            "reached": {p: sum(e == "goal" for e in v) / max(1, len(v))
+                                        for p, v in ends.items()}})
+        self.log(f"closed-loop round {r + 1}: {int(keep.sum())} of {len(x)} steps within {c.dagger_near} m "
+                 f"of the goal kept ({secs:.0f}s)")
+        self._aggregate()
+
+    def _aggregate(self) -> None:
+        import torch
+
+        parts = [self.base_data] + [tuple(torch.from_numpy(a) for a in arr) for arr in self._dagger_arrays]
+        d = self.data
+        d.x, d.prev, d.target, d.xy = (torch.cat([p[i] for p in parts]) for i in range(4))
+        w = torch.ones(len(d.x), 2)
+        if self.cfg.dagger_axes == "jx":
+            w[len(self.base_data[0]):, 1] = 0.0
+        self.weights = w
+
+    def _save_dagger_arrays(self) -> None:
+        import os
+
+        flat = {f"{k}{r}": a for r, arr in enumerate(self._dagger_arrays)
+                for k, a in zip(("x", "prev", "target", "who"), arr, strict=True)}
+        tmp = self.out / (DAGGER_NPZ + ".tmp.npz")
+        np.savez(tmp, **flat)
+        os.replace(tmp, self.out / DAGGER_NPZ)
+
+    def _load_dagger_arrays(self) -> None:
+        p = self.out / DAGGER_NPZ
+        try:
+            with np.load(p) as z:
+                self._dagger_arrays = [tuple(z[f"{k}{r}"] for k in ("x", "prev", "target", "who"))
+                                       for r in range(len(self.dagger))]
+        except (OSError, KeyError, ValueError) as e:
+            raise DataError(f"{p}: the closed-loop rounds' data is missing or unreadable ({e}); "
+                            "remove train_state.* to start over") from None
+        self._aggregate()
+
+    def epoch_dagger(self) -> dict[str, float]:
+        """A driver epoch on the demonstrations plus the closed-loop answers (their turn axis unweighted)."""
+        return self.epoch_driver(self.weights)
 
     def _batches(self, n: int) -> list[Any]:
         import torch
@@ -292,8 +402,11 @@ class Trainer:
         sums /= len(d.windows)
         return {"recon": sums[0], "style": sums[1], "content": sums[2]}
 
-    def epoch_driver(self) -> dict[str, float]:
-        """Negative log-likelihood of each stick axis's observed deflection, with noise on the history."""
+    def epoch_driver(self, weights: Any = None) -> dict[str, float]:
+        """Negative log-likelihood of each stick axis's observed deflection, with noise on the history.
+
+        ``weights`` (m, 2): per-sample, per-axis weights of the loss (default: all 1, a plain mean).
+        """
         import torch
 
         m, c, d = self.model, self.cfg, self.data
@@ -312,7 +425,12 @@ class Trainer:
             s = styles[d.xy[idx]]
             s = s + c.code_noise * spread * torch.randn(s.shape, generator=self.gen)
             out = m.drive(m.norm_driver(x), s)
-            loss = head_nll(out, d.target[idx], d.prev[idx], c.components).mean()
+            nll = head_nll(out, d.target[idx], d.prev[idx], c.components, c.sigma_min)
+            if weights is None:
+                loss = nll.mean()
+            else:
+                w = weights[idx]
+                loss = (nll * w).sum() / w.sum().clamp_min(1.0)
             self.opt.zero_grad()
             loss.backward()
             self.opt.step()
@@ -330,6 +448,7 @@ def train(
     evaluate: bool = True,
     keep_state: bool = False,
     on_done: Callable[[Any], None] | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any] | None:
     """Train a model from a dataset (directory or object) into ``out``; returns its model card.
 
@@ -344,6 +463,7 @@ def train(
             with ``cfg.eval_seeds > 0``).
         keep_state: keep ``train_state.*`` after training.
         on_done: called with the trainer at the end (tests, benchmarks).
+        jobs: worker processes of the closed-loop rounds (the numbers do not depend on it).
     """
     cfg = cfg or LordConfig()
     out = Path(out)
@@ -351,13 +471,13 @@ def train(
     source = str(demos) if not isinstance(demos, Demonstrations) else demos.info.get("source", "(in memory)")
     if not isinstance(demos, Demonstrations):
         demos = Demonstrations.load(demos)
-    tr = Trainer(demos, cfg, out, stream)
+    tr = Trainer(demos, cfg, out, stream, jobs=jobs)
     if not tr.run(max_epochs):
         return None
     card: dict[str, Any] = {
         "config": cfg.model_dump(),
         "persons": tr.data.persons,
-        "labels": {p: sorted(set(demos.user[demos.label == p].tolist())) for p in tr.data.persons},
+        "labels": tr.labels,
         "dataset": {
             "path": source,
             "content_hash": tr.hash,
@@ -368,8 +488,11 @@ def train(
         },
         "losses": tr.losses,
         "training_time_s": tr.elapsed,
-        "seconds_per_epoch": {s: float(np.mean([r["seconds"] for r in tr.losses[s]])) for s in STAGES},
+        "seconds_per_epoch": {s: float(np.mean([r["seconds"] for r in tr.losses[s]])) for s in STAGES
+                              if tr.losses[s]},
     }
+    if tr.dagger:
+        card["dagger"] = tr.dagger
     save_model(tr.model, card, out)
     if evaluate:
         from style_models.lord.evaluate import evaluate_model
@@ -380,7 +503,7 @@ def train(
         card["evaluation_time_s"] = time.perf_counter() - t0
         save_model(tr.model, card, out)
     if not keep_state:
-        for f in (STATE_PT, STATE_JSON):
+        for f in (STATE_PT, STATE_JSON, DAGGER_NPZ):
             (out / f).unlink(missing_ok=True)
     if on_done:
         on_done(tr)

@@ -190,7 +190,8 @@ class LordUser:
         out = self.outputs(x)[0]
         if not _finite(out):
             return self._fault(obs, "non-finite network output")
-        j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature)
+        j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
+                        self.cfg.sigma_min)
         return self._command(obs, j)
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -312,7 +313,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
             j = torch.randint(0, len(xs), (min(512, len(xs)),), generator=g)
             rec = torch.nn.functional.mse_loss(model.generator(code.expand(len(i), -1), content[i]), wins[i])
             out = model.drive(xs[j], code.expand(len(j), -1))
-            nll = head.nll(out, tt[j], pt[j], cfg.components).mean()
+            nll = head.nll(out, tt[j], pt[j], cfg.components, cfg.sigma_min).mean()
             loss = rec + nll + cfg.content_l2 * (content[i] ** 2).sum(1).mean()
             opt.zero_grad()
             loss.backward()

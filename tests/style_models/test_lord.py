@@ -122,6 +122,12 @@ def test_head_likelihood_holds_releases_censors_and_samples_what_it_scores():
     # a hotter head spreads the draws, a colder one concentrates them
     cold = np.array([head.sample(out[0], prev[0], rng, M, temperature=0.1) for _ in range(500)])
     assert np.mean(np.abs(cold[:, 0] - 0.4) < 0.01) > 0.95
+    # the sigma floor is the spread of a component at the floor: a smooth person's jitter
+    only = out[0].copy()
+    only[:, :4] = [-50.0, -50.0, 50.0, -50.0]  # component 1 only
+    for floor in (2e-3, 2e-4):
+        d = np.array([head.sample(only, prev[0], rng, M, sigma_min=floor) for _ in range(2000)])
+        assert d[:, 0].std() == pytest.approx(floor, rel=0.1)
 
 
 # --------------------------------------------------------------------------- training
@@ -427,3 +433,109 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
         assert swap["distance"][u]["nearest"] != u.split(":")[1], swap["distance"][u]
         assert swap["classifier"][u]["recall"] < 0.5 * same["classifier"][u]["recall"]
     assert swap["distance"]["lord:tremor"]["nearest"] == "tremor"
+
+
+# --------------------------------------------------------------------------- closed-loop rounds (DAgger)
+
+
+class _Hand:
+    arrived = False
+
+    def __init__(self) -> None:
+        self._u = np.zeros(2)
+
+
+class _ScriptedDemonstrator:
+    """A demonstrator double: fixed answers, and a hand whose state at each step is kept."""
+
+    def __init__(self, answers) -> None:
+        self.answers = answers
+        self._ctrl = _Hand()
+        self.hands: list[np.ndarray] = []
+
+    def reset(self, scenario, rng) -> None:
+        self.i = 0
+        self.hands = []
+
+    def act(self, obs):
+        from harness.types import Command
+
+        self.hands.append(self._ctrl._u.copy())
+        jx, jy, ix, iy = self.answers[min(self.i, len(self.answers) - 1)]
+        self.i += 1
+        return Command(0.0, 0.0, {"jx": jx, "jy": jy, "intent_x": ix, "intent_y": iy})
+
+
+def test_the_shadowed_demonstrator_never_drives_and_its_answers_become_the_heads_targets(trained):
+    from style_models.lord.dagger import ShadowedUser
+
+    out, model, card = trained
+    code = person_code(model, card, "weaver", "t")
+    plain = rollout(LordUser(model, card, code), seed=4, seconds=1.0)
+    # (jx, jy, intent_x, intent_y): a move, a held jx, a release of jy, a release of both
+    answers = [(0.3, 0.1, 0.3, 0.0), (0.3, 0.2, 0.3, 0.1), (0.5, 0.0, 0.4, 0.0), (0.0, 0.0, 0.0, 0.0)]
+    demo = _ScriptedDemonstrator(answers)
+    sh = ShadowedUser(LordUser(model, card, code), demo)
+    shadowed = rollout(sh, seed=4, seconds=1.0)
+    np.testing.assert_array_equal(plain["cmd"], shadowed["cmd"])  # same draws, same drive
+    prev = np.array([r[1] for r in sh.rows])
+    target = np.array([r[2] for r in sh.rows])
+    np.testing.assert_array_equal(prev[1:], plain["j"][:-1])  # the LORD user's own previous stick
+    assert target[0].tolist() == [0.3, 0.1]
+    assert target[1].tolist() == [prev[1, 0], 0.2]  # jx held exactly: hold the LORD user's stick
+    assert target[2].tolist() == [0.5, 0.0]  # jy let go: release
+    assert target[3].tolist() == [0.0, 0.0]
+    # the demonstrator's hand starts each step at the LORD user's stick less its style's last offset
+    np.testing.assert_allclose(demo.hands[1], np.clip(prev[1] - np.array([0.0, 0.1]), -1, 1))
+    np.testing.assert_allclose(demo.hands[2], np.clip(prev[2] - np.array([0.0, 0.1]), -1, 1))
+    assert sh.rows[0][0].shape == (model.drv_mu.shape[0],)
+
+
+def test_closed_loop_rounds_refuse_a_person_with_no_rerunnable_demonstrator(demos_dir, tmp_path):
+    from style_models.demos import Demonstrations
+    from style_models.lord.dagger import expert_specs
+
+    assert expert_specs({"labels": {"a": ["synthetic:person=a"]}}, ["a"]) == {"a": "synthetic:person=a"}
+    with pytest.raises(ConfigError, match="p07.*dagger_rounds=0"):
+        expert_specs({"labels": {"p07": ["rosbag:session3"]}}, ["p07"])
+    d = Demonstrations.load(demos_dir)
+    d.user = np.array([f"rosbag:{u}" for u in d.user])
+    cfg = LordConfig.tiny(stage1_epochs=1, stage2_epochs=1, driver_epochs=1, dagger_rounds=1)
+    with pytest.raises(ConfigError, match="dagger_rounds"):
+        train(d, tmp_path, cfg, stream=None, evaluate=False)
+    assert not (tmp_path / "train_state.pt").exists()  # refused before the first epoch
+
+
+def test_closed_loop_rounds_keep_the_answers_near_the_goal_and_resume_alike(demos_dir, tmp_path):
+    cfg = LordConfig.tiny(stage1_epochs=3, stage2_epochs=2, driver_epochs=2, dagger_rounds=2, dagger_epochs=2,
+                          dagger_scenes=2)
+    a, b = tmp_path / "a", tmp_path / "b"
+    seen = {}
+
+    def check(tr):
+        n0 = len(tr.base_data[0])
+        seen["base"] = n0
+        seen["near"] = float(tr.data.x[n0:, F.GOAL_DISTANCE_COL].max())
+        seen["w"] = tr.weights.clone()
+
+    card = train(demos_dir, a, cfg, stream=None, evaluate=False, on_done=check)
+    rounds = card["dagger"]
+    assert [r["round"] for r in rounds] == [1, 2]
+    assert all(0 < r["samples"] < r["driven_steps"] for r in rounds)  # only the steps near the goal
+    assert seen["near"] < cfg.dagger_near
+    w = seen["w"]
+    assert bool(torch.all(w[: seen["base"]] == 1)) and bool(torch.all(w[seen["base"]:, 0] == 1))
+    assert bool(torch.all(w[seen["base"]:, 1] == 0))  # the answers teach the speed axis only
+    assert len(w) == seen["base"] + sum(r["samples"] for r in rounds)
+    assert len(card["losses"]["dagger"]) == 4
+    assert not (a / "dagger_data.npz").exists()
+    # interrupted inside the first round, resumed with two worker processes: the same model
+    stop = cfg.stage1_epochs + cfg.stage2_epochs + cfg.driver_epochs + 1
+    assert train(demos_dir, b, cfg, stream=None, evaluate=False, max_epochs=stop) is None
+    assert (b / "dagger_data.npz").exists()
+    card_b = train(demos_dir, b, cfg, stream=None, evaluate=False, jobs=2)
+    assert [r["samples"] for r in card_b["dagger"]] == [r["samples"] for r in rounds]
+    sa = torch.load(a / "model.pt", weights_only=True)
+    sb = torch.load(b / "model.pt", weights_only=True)
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
