@@ -11,6 +11,11 @@ out; seed 1, about 8 min with two jobs on a busy machine), trains on six of them
 five unseen for the few-shot figure (K = 3): ``gentle_weaver`` (another
 amplitude), ``quick_weaver`` (another frequency), ``shaky_weaver`` (a
 composition), and ``spastic`` and ``noisy`` (styles the model never saw).
+
+The settings (:data:`SETTINGS`) put the head's sigma floor at 0.0002 and add
+one closed-loop round (the LORD users drive the training scenes with their
+synthetic demonstrators as shadow experts; ``style_models.lord.dagger``).
+Both are explained, with what they bought, in docs/style-model.md.
 """
 
 from __future__ import annotations
