@@ -483,7 +483,7 @@ def train(
             "content_hash": tr.hash,
             "episodes": int(len(demos)),
             "train_windows": int(len(tr.data.windows)),
-            "driver_samples": int(len(tr.data.x)),
+            "driver_samples": int(len(tr.base_data[0])),  # the demonstrations' (closed-loop ones: "dagger")
             "dt": demos.dt,
         },
         "losses": tr.losses,
