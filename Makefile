@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench lord-model clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -28,6 +28,10 @@ bench: $(STAMP)
 	$(BIN)/python bench/arbiters.py
 	$(BIN)/python bench/batch_scaling.py
 	$(BIN)/python bench/lord.py
+
+# the shipped LORD model (docs/style-model.md): records data/lord-persons when missing, then trains
+lord-model: $(STAMP)
+	$(BIN)/python -m style_models.lord.pretrained
 
 clean:
 	rm -rf $(VENV) build *.egg-info
