@@ -87,12 +87,15 @@ def training(demos: str | None, quick: bool) -> dict:
         d = generate([f"synthetic:person={p}" for p in ("steady", "weaver", "tremor")], scenes, seed=0)
         d.save(tmp / "demos")
         demos = str(tmp / "demos")
-    scenes = 2 if quick else 4
-    cfg = LordConfig(stage1_epochs=2, stage2_epochs=2, driver_epochs=2, gen_hidden=128, eval_seeds=0,
-                     sigma_min=2e-4, dagger_rounds=1, dagger_epochs=2, dagger_scenes=scenes)
+    from style_models.lord.pretrained import SETTINGS
+
+    loop_scenes = 2 if quick else 4
+    shipped = {k: SETTINGS[k] for k in ("gen_hidden", "sigma_min", "dagger_rounds")}
+    cfg = LordConfig(**shipped, stage1_epochs=2, stage2_epochs=2, driver_epochs=2, eval_seeds=0,
+                     dagger_epochs=2, dagger_scenes=loop_scenes)
     card = train(demos, tmp / "model", cfg, stream=None, evaluate=False)
     r = card["dagger"][0]
-    episodes = len(card["persons"]) * scenes
+    episodes = len(card["persons"]) * loop_scenes
     return {"dataset": card["dataset"], "seconds_per_epoch": card["seconds_per_epoch"], "threads": 1,
             "closed_loop": {"episodes": episodes, "seconds": r["seconds"], "driven_steps": r["driven_steps"],
                             "seconds_per_episode": r["seconds"] / episodes, "jobs": 1},

@@ -209,6 +209,7 @@ class SyntheticUser:
         self.effective: dict[str, float] = {}
         self._ctrl = BaseController(base)
         self._stages: list[Any] = []
+        self._offset = np.zeros(2)  # the last step's deflection less the base controller's intent
 
     def __repr__(self) -> str:
         return f"SyntheticUser({PREFIX}:{self.label})"
@@ -236,6 +237,7 @@ class SyntheticUser:
         base = self._vary(self.base, rng, "base")
         self._ctrl = BaseController(base)  # type: ignore[arg-type]
         self._ctrl.reset(scenario.chair)
+        self._offset = np.zeros(2)
         self._stages = []
         for name in self.styles:
             cfg_cls, stage_cls = STYLES[name]
@@ -247,6 +249,17 @@ class SyntheticUser:
             stage.reset(np.random.default_rng(seed), scenario.dt, scenario.chair.omega_max)
             self._stages.append(stage)
         self._info: dict[str, float] = {}
+
+    def sync_hand(self, stick: np.ndarray) -> None:
+        """Put the hand where the stick ``stick`` (2,) is, less this person's style offset of the last step.
+
+        For a shadow demonstrator (``style_models.lord.dagger``): its next
+        answer then starts from the stick another driver is holding, with its
+        own style (a weave's phase, a tremor) carried on. No effect once it
+        has let go at the goal.
+        """
+        if not self._ctrl.arrived:
+            self._ctrl._u = np.clip(np.asarray(stick, dtype=float) - self._offset, -1.0, 1.0)
 
     def act(self, obs: Observation) -> Command:
         """The joystick command for this step (``info`` holds the deflection ``jx, jy``)."""
@@ -260,6 +273,7 @@ class SyntheticUser:
         jx = min(1.0, max(-1.0, float(u[0])))
         jy = min(1.0, max(-1.0, float(u[1])))
         cmd = obs.profile.from_joystick(jx, jy)
+        self._offset = np.array([jx, jy]) - ctx.intent
         info = {"jx": jx, "jy": jy, "intent_x": float(ctx.intent[0]), "intent_y": float(ctx.intent[1])}
         info.update(ctx.extra)
         return Command(cmd.v, cmd.omega, info)

@@ -26,9 +26,9 @@ Two things keep the answers consistent with what the driver sees (both
 measured on the shipped data, docs/style-model.md "Closed-loop data"):
 
 * *the hand is synced*: before each step the demonstrator's smoothed hand
-  (``BaseController._u``) is set to the LORD user's stick less the
-  demonstrator's own last style offset, so its answer starts from the stick
-  the history shows. Unsynced, its hand, its speed for the episode and its
+  is put where the LORD user's stick is, less the demonstrator's own last
+  style offset (``SyntheticUser.sync_hand``), so its answer starts from the
+  stick the history shows. Unsynced, its hand, its speed for the episode and its
   weave's phase are its own, the answers are not a function of the driver's
   inputs, and the driver learns a spread that, sampled at every step, is
   jitter (recall fell to 0.00-0.26 for four of six persons);
@@ -56,21 +56,20 @@ import numpy as np
 from harness.errors import ConfigError
 from harness.scenario import Scenario
 from harness.types import Command, Observation
-from style_models.lord import head
 
 #: After the demonstrator has let go for this many steps, the rest of the episode teaches nothing new.
 REST_STEPS = 20
 
 
-def expert_specs(card: dict[str, Any], persons: Sequence[str]) -> dict[str, str]:
-    """The user spec each person's demonstrations were recorded with.
+def expert_specs(labels: dict[str, list[str]], persons: Sequence[str]) -> dict[str, str]:
+    """The user spec each person's demonstrations were recorded with (``labels``: the model card's).
 
     Raises:
         ConfigError: a person recorded with no re-runnable user spec (real recordings), or with several.
     """
     out = {}
     for p in persons:
-        specs = card.get("labels", {}).get(p, [])
+        specs = labels.get(p, [])
         ok = [s for s in specs if s.startswith("synthetic:")]
         if len(ok) != 1 or len(specs) != 1:
             raise ConfigError(
@@ -100,34 +99,24 @@ class ShadowedUser:
         """Both users start; the demonstrator's draws come from a stream of its own."""
         self.rows = []
         self._eprev = np.zeros(2)
-        self._eoffset = np.zeros(2)
         expert_rng = rng.spawn(1)[0]  # does not advance the LORD user's stream
         self.lord.reset(scenario, rng)
         self.expert.reset(scenario, expert_rng)
 
     def act(self, obs: Observation) -> Command:
         """The LORD user's command; the demonstrator's answer is kept in :attr:`rows`."""
-        lord = self.lord
-        prev = lord._hist.last_joy.copy()
-        x = lord.features(obs)
-        out = lord.outputs(x)[0]
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(out))):
-            return lord._fault(obs, "non-finite network input or output")
-        j = head.sample(out, prev, lord.rng, lord.cfg.components, lord.temperature, lord.cfg.sigma_min)
-        cmd = lord._command(obs, j)
-        ctrl = getattr(self.expert, "_ctrl", None)
-        if ctrl is not None and not ctrl.arrived:
-            # the demonstrator's hand starts from the LORD user's stick, less its style's last offset
-            ctrl._u = np.clip(prev - self._eoffset, -1.0, 1.0)
+        prev = self.lord._hist.last_joy.copy()
+        cmd, x = self.lord.step(obs)
+        sync = getattr(self.expert, "sync_hand", None)
+        if sync is not None:
+            sync(prev)  # its hand starts from the LORD user's stick
         e = self.expert.act(obs)
         info = e.info or {}
         ej = np.array([float(info.get("jx", 0.0)), float(info.get("jy", 0.0))])
         target = np.where(ej == self._eprev, prev, ej)  # held exactly -> hold LORD's own deflection
         target = np.where(ej == 0.0, 0.0, target)
         self._eprev = ej
-        intent = np.array([float(info.get("intent_x", ej[0])), float(info.get("intent_y", ej[1]))])
-        self._eoffset = ej - intent
-        if np.all(np.isfinite(target)):
+        if x is not None and np.all(np.isfinite(x)) and np.all(np.isfinite(target)):
             self.rows.append((x[0].copy(), prev, target))
         return cmd
 
@@ -190,15 +179,14 @@ def run_rollout(job: Rollout) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, 
     return job.person, x, prev, target, end
 
 
-def collect(model_dir: str | Path, card: dict[str, Any], persons: Sequence[str], scenes: Sequence[Any], *,
+def collect(model_dir: str | Path, experts: dict[str, str], scenes: Sequence[Any], *,
             seed: int, jobs: int = 1, stream: IO[str] | None = sys.stderr
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, list[str]]]:
     """Closed-loop samples of every person on every scene, labelled by the demonstrators.
 
     Args:
         model_dir: the model the LORD users load (saved).
-        card: its model card (``labels`` give each person's demonstrator).
-        persons: trained persons, in code order.
+        experts: each trained person's demonstrator (:func:`expert_specs`), in code order.
         scenes: scenes to drive (``style_models.recording.Scene``; the training scenes).
         seed: episode seeds derive from it.
         jobs: worker processes.
@@ -208,8 +196,8 @@ def collect(model_dir: str | Path, card: dict[str, Any], persons: Sequence[str],
         ``x`` (n, width), ``prev`` (n, 2), ``target`` (n, 2), ``person`` (n,) code
         index, and each person's end reasons.
     """
-    specs = expert_specs(card, persons)
-    todo = [Rollout(str(model_dir), p, specs[p], sc, seed) for p in persons for sc in scenes]
+    persons = list(experts)
+    todo = [Rollout(str(model_dir), p, experts[p], sc, seed) for p in persons for sc in scenes]
     results: list[Any] = []
     if jobs <= 1:
         results = [run_rollout(j) for j in todo]
@@ -228,7 +216,7 @@ def collect(model_dir: str | Path, card: dict[str, Any], persons: Sequence[str],
         xs.append(x)
         ps.append(prev)
         ts.append(target)
-        ys.append(np.full(len(x), list(persons).index(person), np.int64))
+        ys.append(np.full(len(x), persons.index(person), np.int64))
     if stream is not None:
         for p in persons:
             goal = sum(e == "goal" for e in ends[p])

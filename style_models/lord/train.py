@@ -120,7 +120,7 @@ class Trainer:
             from style_models.lord.dagger import expert_specs
             from style_models.lord.evaluate import scenes_of
 
-            expert_specs({"labels": self.labels}, self.data.persons)  # fail before any epoch
+            self.experts = expert_specs(self.labels, self.data.persons)  # fails before any epoch
             self.dagger_scenes = scenes_of(demos, "train")[: cfg.dagger_scenes]
             if not self.dagger_scenes:
                 raise DataError("the dataset's manifest lists no training scenes to drive (dagger_rounds > 0 "
@@ -293,12 +293,12 @@ class Trainer:
         t0 = time.perf_counter()
         tmp = self.out / DAGGER_MODEL
         self.model.eval()
-        persons = self.data.persons
-        save_model(self.model, {"config": c.model_dump(), "persons": persons, "labels": self.labels}, tmp)
-        self.log(f"closed-loop round {r + 1}/{c.dagger_rounds}: {len(self.data.persons)} persons x "
+        card = {"config": c.model_dump(), "persons": self.data.persons, "labels": self.labels}
+        save_model(self.model, card, tmp)
+        self.log(f"closed-loop round {r + 1}/{c.dagger_rounds}: {len(self.experts)} persons x "
                  f"{len(self.dagger_scenes)} training scenes")
         try:
-            x, prev, target, who, ends = collect(tmp, {"labels": self.labels}, persons, self.dagger_scenes,
+            x, prev, target, who, ends = collect(tmp, self.experts, self.dagger_scenes,
                                                  seed=c.seed * 1000 + r, jobs=self.jobs, stream=self.stream)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -184,15 +184,19 @@ class LordUser:
 
     def act(self, obs: Observation) -> Command:
         """Sample this step's deflection and return the command (``info``: ``jx, jy``)."""
+        return self.step(obs)[0]
+
+    def step(self, obs: Observation) -> tuple[Command, np.ndarray | None]:
+        """:meth:`act`, and the driver input it used (1, width); ``None`` for a non-finite observation."""
         if not _finite(obs.pose, obs.velocity, obs.plan, obs.preview, obs.goal):
-            return self._fault(obs, "non-finite observation")
+            return self._fault(obs, "non-finite observation"), None
         x = self.features(obs)
         out = self.outputs(x)[0]
         if not _finite(out):
-            return self._fault(obs, "non-finite network output")
+            return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
                         self.cfg.sigma_min)
-        return self._command(obs, j)
+        return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
         if not _finite(j):

@@ -438,29 +438,23 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
 # --------------------------------------------------------------------------- closed-loop rounds (DAgger)
 
 
-class _Hand:
-    arrived = False
-
-    def __init__(self) -> None:
-        self._u = np.zeros(2)
-
-
 class _ScriptedDemonstrator:
-    """A demonstrator double: fixed answers, and a hand whose state at each step is kept."""
+    """A demonstrator double: fixed answers; the sticks it was synced to are kept."""
 
     def __init__(self, answers) -> None:
         self.answers = answers
-        self._ctrl = _Hand()
-        self.hands: list[np.ndarray] = []
+        self.synced: list[np.ndarray] = []
 
     def reset(self, scenario, rng) -> None:
         self.i = 0
-        self.hands = []
+        self.synced = []
+
+    def sync_hand(self, stick) -> None:
+        self.synced.append(np.array(stick, dtype=float))
 
     def act(self, obs):
         from harness.types import Command
 
-        self.hands.append(self._ctrl._u.copy())
         jx, jy, ix, iy = self.answers[min(self.i, len(self.answers) - 1)]
         self.i += 1
         return Command(0.0, 0.0, {"jx": jx, "jy": jy, "intent_x": ix, "intent_y": iy})
@@ -485,19 +479,33 @@ def test_the_shadowed_demonstrator_never_drives_and_its_answers_become_the_heads
     assert target[1].tolist() == [prev[1, 0], 0.2]  # jx held exactly: hold the LORD user's stick
     assert target[2].tolist() == [0.5, 0.0]  # jy let go: release
     assert target[3].tolist() == [0.0, 0.0]
-    # the demonstrator's hand starts each step at the LORD user's stick less its style's last offset
-    np.testing.assert_allclose(demo.hands[1], np.clip(prev[1] - np.array([0.0, 0.1]), -1, 1))
-    np.testing.assert_allclose(demo.hands[2], np.clip(prev[2] - np.array([0.0, 0.1]), -1, 1))
+    # the demonstrator's hand is synced to the LORD user's stick before each answer
+    assert len(demo.synced) == len(sh.rows)
+    np.testing.assert_array_equal(np.array(demo.synced), prev)
     assert sh.rows[0][0].shape == (model.drv_mu.shape[0],)
+
+
+def test_a_synced_synthetic_hand_sits_at_the_stick_less_its_style_offset():
+    user = make_user("synthetic:person=weaver")
+    user.reset(K.scenario(), np.random.default_rng(0))
+    stick = np.array([0.4, -0.2])
+    for k in range(3):
+        obs = K.observation((1.0 + 0.3 * k, 4.0, 0.0), PATH, t=0.1 * k, step=k, velocity=(0.3, 0.0))
+        c = user.act(obs)
+        offset = np.array([c.info["jx"] - c.info["intent_x"], c.info["jy"] - c.info["intent_y"]])
+        user.sync_hand(stick)
+        # the demonstrator's hand starts the next step at the stick less its style's last offset
+        np.testing.assert_allclose(user._ctrl._u, np.clip(stick - offset, -1, 1))
+    assert np.any(offset != 0.0)  # the weave is an offset the hand does not carry
 
 
 def test_closed_loop_rounds_refuse_a_person_with_no_rerunnable_demonstrator(demos_dir, tmp_path):
     from style_models.demos import Demonstrations
     from style_models.lord.dagger import expert_specs
 
-    assert expert_specs({"labels": {"a": ["synthetic:person=a"]}}, ["a"]) == {"a": "synthetic:person=a"}
+    assert expert_specs({"a": ["synthetic:person=a"]}, ["a"]) == {"a": "synthetic:person=a"}
     with pytest.raises(ConfigError, match="p07.*dagger_rounds=0"):
-        expert_specs({"labels": {"p07": ["rosbag:session3"]}}, ["p07"])
+        expert_specs({"p07": ["rosbag:session3"]}, ["p07"])
     d = Demonstrations.load(demos_dir)
     d.user = np.array([f"rosbag:{u}" for u in d.user])
     cfg = LordConfig.tiny(stage1_epochs=1, stage2_epochs=1, driver_epochs=1, dagger_rounds=1)
