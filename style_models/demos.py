@@ -203,6 +203,44 @@ class Demonstrations:
         }
         return cls(arrays, offsets, ep, [dict(e.meta) for e in episodes], dt=dt, info=info)
 
+    @classmethod
+    def concat(cls, parts: Sequence[Demonstrations], *, where: Sequence[str] = ()) -> Demonstrations:
+        """One dataset of several (a population recorded apart, a patient's recordings beside it).
+
+        ``where`` names the parts in errors (their directories). The first
+        part's ``info`` is kept, with the union of the parts' scenes
+        (``scenes_detail``, by id) and ``merged_from``.
+
+        Raises:
+            DataError: parts at different control periods, sharing a label,
+                or defining one scene id two ways.
+        """
+        if not parts:
+            raise DataError("nothing to concatenate: no dataset given")
+        names = list(where) + [f"dataset {i}" for i in range(len(where), len(parts))]
+        first, seen, scenes = parts[0], {}, {}
+        for name, d in zip(names, parts, strict=True):
+            if d.dt != first.dt:
+                raise DataError(f"{name}: control period dt={d.dt} s, but {names[0]} has dt={first.dt} s; "
+                                "import it again with --dt")
+            for lab in d.labels:
+                if lab in seen:
+                    raise DataError(f"label {lab!r} is in both {seen[lab]} and {name}; "
+                                    "labels must be distinct")
+                seen[lab] = name
+            for sc in d.info.get("scenes_detail", []):
+                old = scenes.setdefault(sc.get("id"), (name, sc))
+                if old[1] != sc:
+                    raise DataError(f"scene {sc.get('id')!r} differs between {old[0]} and {name} (manifest "
+                                    "scenes_detail): record them with the same --seed and --per-user")
+        info = {**first.info, "merged_from": names}
+        users = [u for d in parts for u in d.info.get("users", [])]
+        if users:
+            info["users"] = users
+        if scenes:
+            info["scenes_detail"] = [sc for _, sc in scenes.values()]
+        return cls.from_episodes([e for d in parts for e in d.episodes()], dt=first.dt, info=info)
+
     # ------------------------------------------------------------------ access
 
     def __len__(self) -> int:

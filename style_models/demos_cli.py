@@ -8,6 +8,7 @@
     sctest demos info data/demo
     sctest demos separability data/demo --json data/demo/separability.json
     sctest demos export data/demo --episode 3 --out ep3.csv
+    sctest demos merge data/lord-persons data/lord-population --out data/lord-training
 """
 
 from __future__ import annotations
@@ -248,6 +249,16 @@ def _print_summary(demos: Any, where: Path) -> None:
     print(f"  content hash: {demos.content_hash()}")
 
 
+def cmd_merge(args: argparse.Namespace) -> int:
+    """``sctest demos merge A B ... --out C``."""
+    from style_models.demos import Demonstrations
+
+    demos = Demonstrations.concat([Demonstrations.load(d) for d in args.datasets], where=args.datasets)
+    where = demos.save(args.out)
+    _print_summary(demos, where)
+    return 0
+
+
 def add(sub: Any) -> None:
     """Add ``sctest demos`` and its subcommands."""
     p = sub.add_parser("demos", help="record, import and check demonstration datasets")
@@ -309,6 +320,11 @@ def add(sub: Any) -> None:
     sp.add_argument("--classifier", choices=("mlp", "linear"), default="mlp")
     sp.add_argument("--min", type=float, default=0.95, help="exit 1 when any label's recall is below")
     sp.set_defaults(func=cmd_separability)
+
+    mg = ds.add_parser("merge", help="one dataset of several (distinct labels; scenes united by id)")
+    mg.add_argument("datasets", nargs="+")
+    mg.add_argument("--out", required=True)
+    mg.set_defaults(func=cmd_merge)
 
     ex = ds.add_parser("export", help="write one episode as CSV")
     ex.add_argument("dataset")

@@ -116,6 +116,53 @@ PERSONS: dict[str, Person] = {
 }
 
 
+#: A training population for the style space (``synthetic:person=pop_...``):
+#: variants and compositions of the trained persons' styles, so that the
+#: space between them is learnt and a new person can be embedded there. The
+#: weaving grid spans amplitudes 0.2-0.6 rad/s and frequencies 0.12-0.35 Hz;
+#: the few-shot persons (``gentle_weaver``, ``quick_weaver``,
+#: ``shaky_weaver``, ...) lie inside the ranges but are none of these, and no
+#: composition here is theirs. Not in :data:`PERSONS`: they are training
+#: data, not persons to compare against (docs/style-model.md).
+POPULATION: dict[str, Person] = {
+    "pop_weave_a20_f20": Person(("sinusoid",), {"sinusoid": {"amplitude": 0.2, "frequency": 0.2}}, 0.05,
+                                "weaving, 0.2 rad/s at 0.2 Hz"),
+    "pop_weave_a40_f12": Person(("sinusoid",), {"sinusoid": {"amplitude": 0.4, "frequency": 0.12}}, 0.05,
+                                "weaving, 0.4 rad/s at 0.12 Hz"),
+    "pop_weave_a60_f22": Person(("sinusoid",), {"sinusoid": {"amplitude": 0.6, "frequency": 0.22}}, 0.05,
+                                "weaving, 0.6 rad/s at 0.22 Hz"),
+    "pop_weave_a35_f30": Person(("sinusoid",), {"sinusoid": {"amplitude": 0.35, "frequency": 0.3}}, 0.05,
+                                "weaving, 0.35 rad/s at 0.3 Hz"),
+    "pop_weave_a50_f35": Person(("sinusoid",), {"sinusoid": {"amplitude": 0.5, "frequency": 0.35}}, 0.05,
+                                "weaving, 0.5 rad/s at 0.35 Hz (fast_weaver)"),
+    "pop_tremor_mild": Person(
+        ("tremor",),
+        {"tremor": {"amplitude": (0.12, 0.2), "band": (3.0, 3.5), "on_time": 10.0, "off_time": 1.0}},
+        0.05, "a milder 3-3.5 Hz tremor, nearly always on (mild_tremor)"),
+    "pop_tremor_a35_b25": Person(("tremor",), {"tremor": {"amplitude": (0.3, 0.4), "band": (2.5, 3.0)}}, 0.05,
+                                 "a strong, slow 2.5-3 Hz tremor"),
+    "pop_veer_left": Person(("drift",), {"drift": {"bias": 0.2, "passive": 0.3, "correct_at": 0.35}}, 0.05,
+                            "veers left, milder"),
+    "pop_laggy_p6": Person(("laggy",), {"laggy": {"p": 0.6}}, 0.05,
+                           "repeats the previous command 60% of the time"),
+    "pop_cautious_fast": Person(("slow",), {"slow": {"speed_scale": 0.75, "turn_scale": 0.85}}, 0.05,
+                                "cautious, less slow"),
+    "pop_veer_weave": Person(
+        ("sinusoid", "drift"),
+        {"sinusoid": {"amplitude": 0.4}, "drift": {"bias": -0.3, "passive": 0.2, "correct_at": 0.45,
+                                                  "correction_gain": 2.2}},
+        0.05, "veer's drift with weaving: two styles composed"),
+    "pop_veer_tremor": Person(
+        ("drift", "tremor"),
+        {"drift": {"bias": -0.3, "passive": 0.2, "correct_at": 0.45, "correction_gain": 2.2},
+         "tremor": {"amplitude": (0.2, 0.3), "band": (4.0, 4.5)}},
+        0.05, "veer's drift with tremor's tremor: two styles composed"),
+    "pop_cautious_tremor": Person(
+        ("slow", "tremor"), {"tremor": {"amplitude": (0.12, 0.2), "band": (4.0, 4.5)}}, 0.05,
+        "cautious with a mild 4-4.5 Hz tremor: two styles composed"),
+}
+
+
 def _config_error(e: ValidationError, where: str, model: type[BaseModel]) -> ConfigError:
     err = e.errors(include_url=False)[0]
     loc = ".".join(str(p) for p in err["loc"])
@@ -334,15 +381,17 @@ def make_synthetic(rest: str, params: Mapping[str, Any] | None = None) -> Synthe
     where = f"{PREFIX}:{rest}"
     if rest.startswith("person="):
         name = rest.partition("=")[2]
-        if name not in PERSONS:
-            close = difflib.get_close_matches(name, list(PERSONS), n=1)
+        known = {**PERSONS, **POPULATION}
+        if name not in known:
+            close = difflib.get_close_matches(name, list(known), n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
             raise ConfigError(
-                f"unknown person {name!r}; {hint}known persons: {', '.join(PERSONS)}",
+                f"unknown person {name!r}; {hint}known persons: {', '.join(PERSONS)}; "
+                f"training population: {', '.join(POPULATION)}",
                 path=where,
                 value=name,
             )
-        p = PERSONS[name]
+        p = known[name]
         merged = _merge(p.params, params or {})
         return build_user(p.styles, merged, label=rest, where=where, variation=p.variation)
     styles = parse_styles(rest, where=where)

@@ -410,11 +410,14 @@ def evaluate(
         model, card = load_model(m)
         loaded.append((Path(m), model, card))
     demos = load_demos(demos_path)
-    trained = list(loaded[0][2]["persons"])
+    trained_all = list(loaded[0][2]["persons"])
+    # a training population fills the style space: trained on (baselines too), not driven, not compared with
+    population = list(loaded[0][2]["config"].get("population") or [])
+    trained = [p for p in trained_all if p not in population]
     for d, _, card in loaded:
-        if list(card["persons"]) != trained:
+        if list(card["persons"]) != trained_all:
             raise ConfigError(
-                f"{d}: persons {card['persons']} differ from {loaded[0][0]}'s {trained}; the "
+                f"{d}: persons {card['persons']} differ from {loaded[0][0]}'s {trained_all}; the "
                 "models of one evaluation are training seeds of one configuration",
                 path="MODEL",
             )
@@ -432,7 +435,7 @@ def evaluate(
                 f"--new-person {label!r} is already a label of the dataset", path="--new-person", value=label
             )
         make_user(spec, params, where=f"--new-person {label}")
-    candidates = [p for p in [*demos.labels, *(lab for lab, _, _ in parsed_new)] if p not in trained]
+    candidates = [p for p in [*demos.labels, *(lab for lab, _, _ in parsed_new)] if p not in trained_all]
     wanted = list(unseen) if unseen is not None else None
     bad = [u for u in wanted or [] if u not in candidates]
     if bad:
@@ -466,9 +469,9 @@ def evaluate(
     configs = [dict(c["config"]) for _, _, c in loaded] + [c for _, c in pending]
     if jobs > 1 and (len(pending) + len(baselines) * len(configs)) > 1:
         # one pool for all the training, longest first (a LORD model, then a CVAE, then a BC)
-        todo = [("lord", str(demos_path), list(trained), c, str(d)) for d, c in pending
+        todo = [("lord", str(demos_path), list(trained_all), c, str(d)) for d, c in pending
                 if not _same_model(d, c, digest)]
-        todo += [(b, str(demos_path), list(trained), baseline_config(c, **extra),
+        todo += [(b, str(demos_path), list(trained_all), baseline_config(c, **extra),
                   str(out / "baselines" / f"model{mi}" / b))
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
         t0 = time.perf_counter()
@@ -514,6 +517,7 @@ def evaluate(
     held_ids = {s.id for s in held_out}
     # the reference: train scenes plus the evaluated held-out scenes
     keep = (synthetic.split == "train") | np.isin(synthetic.scene, list(held_ids))
+    keep &= ~np.isin(synthetic.label, population)
     synthetic = synthetic.select(keep)
     t0 = time.perf_counter()
     ref = FG.Reference(synthetic, length=window)
@@ -556,7 +560,7 @@ def evaluate(
         for b in baselines:
             t0 = time.perf_counter()
             cfg = baseline_config(card["config"], **extra)
-            bdirs[b] = train_baseline(b, demos, trained, cfg, out / "baselines" / tag / b, stream=None)
+            bdirs[b] = train_baseline(b, demos, trained_all, cfg, out / "baselines" / tag / b, stream=None)
             timings[f"{tag}_train_{b}_s"] = time.perf_counter() - t0
         mp = {"model": str(mdir)}
         users: list[tuple[str, dict[str, Any], str]] = []
@@ -650,7 +654,8 @@ def evaluate(
             "episodes": len(demos),
             "labels": demos.labels,
         },
-        "persons": {"trained": trained, "unseen": unseen, "classifier_classes": ref.persons},
+        "persons": {"trained": trained, "population": population, "unseen": unseen,
+                    "classifier_classes": ref.persons},
         "held_out_scenes": [s.id for s in held_out],
         "few_shot_k_used": {f"{u}@k{k}": n for (u, k), (_, n) in fs_dirs.items()},
         "ceiling": {

@@ -17,7 +17,11 @@ class LordConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     seed: int = Field(0, description="seed of every random draw in training")
-    persons: list[str] | None = Field(None, description="labels to train on (default: every label)")
+    persons: list[str] | None = Field(None, description="labels to train on (default: every label not in "
+                                      "population or eval_few_shot)")
+    population: list[str] = Field(default_factory=list, description="labels trained on besides persons, "
+                                  "to fill the style space between them: they get codes, but the in-loop "
+                                  "figures neither drive them nor compare against them")
     # ---- style space (LORD): windows of the demonstrations in their last-known-pose frame
     window: int = Field(64, ge=4, description="frames per window X (the paper's 64)")
     stride: int = Field(2, ge=1, description="step between the starts of Stage-1/2 windows")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -164,11 +165,18 @@ def turn_rate_peak(demos: Demonstrations, band: tuple[float, float] = (0.05, 1.0
     return float(f[m][np.argmax(acc[m])]) if acc.any() else math.nan
 
 
-def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64) -> dict[str, Any]:
-    """Figures (a)-(d) of the module docstring for the LORD users' recordings in ``lord``."""
+def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
+            labels: Sequence[str] | None = None) -> dict[str, Any]:
+    """Figures (a)-(d) of the module docstring for the LORD users' recordings in ``lord``.
+
+    ``labels``: the synthetic persons compared against (default: every label
+    of ``synthetic``). The distance rows reach the others too (``to_others``,
+    ``nearest_any``), with the same covariance.
+    """
     from style_models.separability import Softmax, window_features
 
-    labels = synthetic.labels
+    others = [x for x in synthetic.labels if labels is not None and x not in labels]
+    labels = list(labels) if labels is not None else synthetic.labels
     tr = synthetic.windows(length, 2, form="paper", pad=0, split="train", labels=labels)
     te = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=labels)
     xtr = window_features(tr, np.arange(len(tr)), "trajectory")
@@ -205,6 +213,12 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64) -
     cov = resid.T @ resid / max(1, len(resid) - len(cents))
     cov = 0.8 * cov + 0.2 * np.diag(np.diag(cov)) + 1e-6 * np.eye(len(cov))
     inv = np.linalg.inv(cov)
+    ocents = {}
+    if others:
+        ow = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=others)
+        oeps, omeans = _episode_means(ow, (window_features(ow, np.arange(len(ow)), "trajectory") - mu) / sd)
+        olab = synthetic.label[oeps]
+        ocents = {lab: omeans[olab == lab].mean(0) for lab in others if np.any(olab == lab)}
     distance: dict[str, Any] = {}
     if len(lx):
         leps, lmeans = _episode_means(lw, (lx - mu) / sd)
@@ -215,6 +229,10 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64) -
             c = lmeans[llab == u].mean(0)
             row = {lab: float(np.sqrt((c - cents[lab]) @ inv @ (c - cents[lab]))) for lab in cents}
             distance[u] = {"to": row, "nearest": min(row, key=row.get), "imitates": target[u]}
+            if ocents:
+                orow = {lab: float(np.sqrt((c - o) @ inv @ (c - o))) for lab, o in ocents.items()}
+                both = {**row, **orow}
+                distance[u].update(to_others=orow, nearest_any=min(both, key=both.get))
     # (c) spectral peak of the sinusoid person, (d) reach-and-stop
     spectral = {}
     sin_users = [u for u in users if target[u] == SINUSOID_PERSON]
@@ -277,7 +295,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
         ev["in_loop"] = "no held-out scenes in the dataset's manifest"
         return ev
     mparams = {"model": str(out)}
-    users: list[tuple[str, dict[str, Any], str]] = [(f"lord:{p}", mparams, f"lord:{p}") for p in card["persons"]]
+    driven = [p for p in card["persons"] if p not in cfg.population]
+    users: list[tuple[str, dict[str, Any], str]] = [(f"lord:{p}", mparams, f"lord:{p}") for p in driven]
     for p in cfg.eval_few_shot:
         sub = demos.select((demos.label == p) & (demos.split == "train"))
         d = out / "few_shot" / p
@@ -290,7 +309,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     lord = record_users(users, scenes, cfg.eval_seeds, stream)
     if lord is not None:
         lord.save(out / "in_loop")
-        ev["in_loop"] = compare(demos, lord)
+        compared = driven + [p for p in cfg.eval_few_shot if p not in driven]
+        ev["in_loop"] = compare(demos, lord, labels=compared if cfg.population else None)
         ev["in_loop"]["scenes"] = [s.id for s in scenes]
         ev["in_loop"]["seeds"] = cfg.eval_seeds
     return ev

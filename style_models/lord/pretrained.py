@@ -1,21 +1,29 @@
 """Rebuild the shipped default model in ``style_models/pretrained/`` with one command.
 
-    python -m style_models.lord.pretrained                     # record the persons, then train
-    python -m style_models.lord.pretrained --demos data/lord-persons   # reuse a recording
-    python -m style_models.lord.pretrained --persons steady,weaver,tremor,veer,cautious,laggy,\
-        fast_weaver,mild_tremor --demos data/lord-persons13 --out runs/model8   # a wider population
+    python -m style_models.lord.pretrained                     # record the persons if missing, then train
+    python -m style_models.lord.pretrained --seed 1 --out runs/lord-s1   # the second training seed
+    python -m style_models.lord.pretrained --with-population --out runs/pop   # six persons + the population
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
-out; seed 1, about 8 min with two jobs on a busy machine), trains on six of them (``none``,
-``sinusoid``, ``tremor``, ``drift``, ``slow``, ``laggy`` styles) and keeps
-five unseen for the few-shot figure (K = 3): ``gentle_weaver`` (another
-amplitude), ``quick_weaver`` (another frequency), ``shaky_weaver`` (a
-composition), and ``spastic`` and ``noisy`` (styles the model never saw).
+out; seed 1) into ``data/lord-persons`` (about 3 min with two jobs), trains
+on six of them (``none``, ``sinusoid``, ``tremor``, ``drift``, ``slow``,
+``laggy`` styles) and keeps five unseen for the few-shot figure (K = 3):
+``gentle_weaver`` (another amplitude), ``quick_weaver`` (another frequency),
+``shaky_weaver`` (a composition), and ``spastic`` and ``noisy`` (styles the
+model never saw).
+
+``--with-population`` records the thirteen persons of the training
+population (``style_models.synthetic.POPULATION``: other weaving amplitudes
+and frequencies, other tremors, three compositions of two styles) on the
+same scenes into ``data/lord-population``, merges the two into
+``data/lord-training`` (``sctest demos merge``) and trains on the six plus
+the population; the in-loop figures drive and compare with the named
+persons only. What it buys and costs: docs/style-model.md.
 
 The settings (:data:`SETTINGS`) put the head's sigma floor at 0.0002 and add
 one closed-loop round (the LORD users drive the training scenes with their
 synthetic demonstrators as shadow experts; ``style_models.lord.dagger``).
-Both are explained, with what they bought, in docs/style-model.md.
+Everything is explained, with what it bought, in docs/style-model.md.
 """
 
 from __future__ import annotations
@@ -25,6 +33,8 @@ import os
 import sys
 from pathlib import Path
 
+from style_models.synthetic import POPULATION as _POPULATION
+
 PERSONS = ["steady", "weaver", "tremor", "veer", "cautious", "laggy"]
 UNSEEN = ["gentle_weaver", "quick_weaver", "shaky_weaver", "spastic", "noisy"]
 SCENES = 40
@@ -32,13 +42,31 @@ SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
 SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
             "sigma_min": 2e-4, "dagger_rounds": 1}
+#: The training population (``style_models.synthetic.POPULATION``), recorded apart on the same scenes.
+POPULATION = list(_POPULATION)
 OUT = Path(__file__).resolve().parent.parent / "pretrained"
+
+
+def record(out: Path, persons: list[str], jobs: int) -> int:
+    """Record ``persons`` on the shipped model's scenes into ``out`` (``sctest demos generate``)."""
+    from harness.cli import main as sctest
+
+    users = ",".join(f"person={x}" for x in persons)
+    return sctest(["demos", "generate", "--users", users, "--per-user", str(SCENES), "--test-fraction",
+                   "0.25", "--seed", str(SEED), "--out", str(out), "--jobs", str(jobs)])
 
 
 def main(argv: list[str] | None = None) -> int:
     """Record (unless ``--demos`` exists) and train the shipped model."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--demos", default="data/lord-persons", help="dataset directory (recorded when missing)")
+    p.add_argument("--population", default="data/lord-population",
+                   help="the training population's dataset (recorded when missing; same scenes)")
+    p.add_argument("--training", default="data/lord-training",
+                   help="the two merged, what the model trains on (made when missing)")
+    p.add_argument("--with-population", action="store_true",
+                   help="train on the training population too (not the shipped model's recipe yet: "
+                   "docs/style-model.md)")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--persons", default=",".join(PERSONS),
                    help="persons to train on (default: the shipped model's six); the unseen persons "
@@ -54,19 +82,27 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     persons = [x.strip() for x in args.persons.split(",") if x.strip()]
     unseen = [x for x in UNSEEN if x not in persons]
-    demos = Path(args.demos)
-    if not (demos / "demos.npz").exists():
-        from harness.cli import main as sctest
-
-        users = ",".join(f"person={x}" for x in persons + unseen)
-        rc = sctest(["demos", "generate", "--users", users, "--per-user", str(SCENES), "--test-fraction", "0.25",
-                     "--seed", str(SEED), "--out", str(demos), "--jobs", str(args.jobs)])
-        if rc:
-            return rc
+    population = [x for x in POPULATION if x not in persons] if args.with_population else []
+    parts = [(Path(args.demos), persons + unseen)]
+    if population:
+        parts.append((Path(args.population), population))
+    for d, who in parts:
+        if not (d / "demos.npz").exists():
+            rc = record(d, who, args.jobs)
+            if rc:
+                return rc
+    from style_models.demos import Demonstrations
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
-    settings = {**SETTINGS, "persons": persons, "eval_few_shot": unseen, "seed": args.seed}
+    demos: Path | Demonstrations = parts[0][0]
+    if len(parts) > 1:
+        demos = Path(args.training)
+        if not (demos / "demos.npz").exists():
+            Demonstrations.concat([Demonstrations.load(d) for d, _ in parts],
+                                  where=[str(d) for d, _ in parts]).save(demos)
+    settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
+                "seed": args.seed}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

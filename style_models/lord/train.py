@@ -67,7 +67,9 @@ class Data:
         import torch
 
         labels = demos.labels
-        persons = list(cfg.persons) if cfg.persons else labels
+        persons = (list(cfg.persons) if cfg.persons else
+                   [x for x in labels if x not in cfg.population and x not in cfg.eval_few_shot])
+        persons += [x for x in cfg.population if x not in persons]
         unknown = [p for p in persons if p not in labels]
         if unknown:
             raise DataError(f"persons {unknown} are not in the dataset (labels: {', '.join(labels)})")

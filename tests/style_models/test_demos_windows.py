@@ -160,3 +160,46 @@ def test_demonstrations_episode_fields_are_documented() -> None:
     e = Episode.__doc__ or ""
     for f in ("goal", "label", "scene", "split", "end_reason"):
         assert f in e
+
+
+# --------------------------------------------------------------------------- merging datasets
+
+
+def _part(labels, scenes, dt=0.1, info_scenes=None):
+    eps = [sm_data.episode(60 + 5 * i, label=lab, scene=sc, seed=i, dt=dt)
+           for i, (lab, sc) in enumerate(zip(labels, scenes, strict=True))]
+    detail = info_scenes
+    if detail is None:
+        detail = [{"id": s, "split": "train"} for s in dict.fromkeys(scenes)]
+    users = [{"label": lab} for lab in set(labels)]
+    return Demonstrations.from_episodes(eps, dt=dt, info={"seed": 1, "scenes_detail": detail, "users": users})
+
+
+def test_merging_keeps_every_episode_and_unites_the_scenes(tmp_path) -> None:
+    from harness.cli import main as sctest
+
+    a = _part(["p", "p"], ["s0", "s1"])
+    b = _part(["q"], ["s2"])
+    m = Demonstrations.concat([a, b], where=["A", "B"])
+    assert m.labels == ["p", "q"] and len(m) == 3
+    for i, e in enumerate([*a.episodes(), *b.episodes()]):
+        np.testing.assert_array_equal(m.episode(i).pose, e.pose)
+    assert [s["id"] for s in m.info["scenes_detail"]] == ["s0", "s1", "s2"]
+    assert m.info["merged_from"] == ["A", "B"] and len(m.info["users"]) == 2
+    a.save(tmp_path / "a")
+    b.save(tmp_path / "b")
+    args = ["demos", "merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m")]
+    assert sctest(args) == 0
+    back = Demonstrations.load(tmp_path / "m")
+    assert back.content_hash() == m.content_hash()
+
+
+@pytest.mark.parametrize("b, match", [
+    (lambda: _part(["p"], ["s2"]), r"label 'p' is in both A and B"),
+    (lambda: _part(["q"], ["s2"], dt=0.05), r"B: control period dt=0.05 s, but A has dt=0.1 s"),
+    (lambda: _part(["q"], ["s0"], info_scenes=[{"id": "s0", "split": "test"}]),
+     r"scene 's0' differs between A and B"),
+])
+def test_merging_refuses_what_would_mix_two_things(b, match) -> None:
+    with pytest.raises(DataError, match=match):
+        Demonstrations.concat([_part(["p"], ["s0"]), b()], where=["A", "B"])

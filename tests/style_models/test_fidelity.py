@@ -136,6 +136,7 @@ def test_cli_writes_figures_table_and_plots(run):
         assert p in fig["plots"]
     assert fig["persons"] == {
         "trained": TRAINED,
+        "population": [],
         "unseen": ["tremor", "w2"],
         "classifier_classes": ["steady", "weaver", "tremor", "w2"],
     }

@@ -435,6 +435,42 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
     assert swap["distance"]["lord:tremor"]["nearest"] == "tremor"
 
 
+def test_card_figures_compare_with_the_named_persons_and_show_the_others_apart(demos_dir):
+    """labels= keeps the classifier and 'nearest' to the persons compared with; the rest are 'to_others'."""
+    from style_models.demos import Demonstrations
+    from style_models.lord.evaluate import compare
+
+    syn = Demonstrations.load(demos_dir)
+    held = syn.select(syn.split == "test")
+    named = _relabel(held, {p: f"lord:{p}" for p in PERSONS})
+    fig = compare(syn, named, length=32, labels=["steady", "weaver"])
+    assert set(fig["classifier_ceiling"]) == {"steady", "weaver"}
+    assert np.isnan(fig["classifier"]["lord:tremor"]["recall"])
+    t = fig["distance"]["lord:tremor"]
+    assert set(t["to"]) == {"steady", "weaver"} and set(t["to_others"]) == {"tremor"}
+    assert t["nearest"] in ("steady", "weaver") and t["nearest_any"] == "tremor"
+    w = fig["distance"]["lord:weaver"]
+    assert w["nearest"] == w["nearest_any"] == "weaver"
+
+
+def test_a_population_gets_codes_but_is_neither_driven_nor_compared_in_the_card(demos_dir, tmp_path):
+    cfg = LordConfig.tiny(persons=["steady", "weaver"], population=["tremor"], eval_seeds=1, eval_scenes=1,
+                          stage1_epochs=2, stage2_epochs=2, driver_epochs=2)
+    card = train(demos_dir, tmp_path, cfg, stream=None)
+    assert card["persons"] == ["steady", "weaver", "tremor"]
+    il = card["evaluation"]["in_loop"]
+    assert set(il["classifier"]) == {"lord:steady", "lord:weaver"}
+    assert set(il["classifier_ceiling"]) == {"steady", "weaver"}
+    assert set(il["distance"]["lord:steady"]["to_others"]) == {"tremor"}
+    user = make_user("lord:tremor", {"model": str(tmp_path)})  # a population member is a user all the same
+    assert user.code.shape == (cfg.style_dim,)
+    # by default the persons are the labels outside the population and the few-shot persons
+    default = LordConfig.tiny(population=["tremor"], eval_few_shot=["weaver"], stage1_epochs=1,
+                              stage2_epochs=1, driver_epochs=1)
+    card = train(demos_dir, tmp_path / "d", default, stream=None, evaluate=False)
+    assert card["persons"] == ["steady", "tremor"]
+
+
 # --------------------------------------------------------------------------- closed-loop rounds (DAgger)
 
 

@@ -12,7 +12,7 @@ from harness.errors import ConfigError
 from harness.registry import make_user
 from harness.types import User
 from style_models.styles import STYLES, alias_frequency
-from style_models.synthetic import PERSONS, known_specs
+from style_models.synthetic import PERSONS, POPULATION, known_specs
 
 SPECS = known_specs() + ["synthetic:tremor+sinusoid", "synthetic:laggy+noisy+drift"]
 RANDOM = {"tremor", "spastic", "slow", "laggy", "noisy"}
@@ -223,6 +223,24 @@ def test_every_person_names_known_styles() -> None:
     for name, p in PERSONS.items():
         assert all(s in STYLES for s in p.styles), name
         make_user(f"synthetic:person={name}")
+
+
+def test_the_population_is_users_apart_from_the_persons() -> None:
+    assert not set(POPULATION) & set(PERSONS)
+    for name, p in POPULATION.items():
+        assert name.startswith("pop_") and all(s in STYLES for s in p.styles), name
+        u = make_user(f"synthetic:person={name}")
+        u.reset(K.scenario(), np.random.default_rng(0))
+    # the few-shot persons' parameters are none of the population's
+    default_f = 1 / (2 * math.pi)
+    few = {(PERSONS[n].params["sinusoid"]["amplitude"], default_f) for n in ("gentle_weaver", "shaky_weaver")}
+    few.add((0.5, 0.25))  # quick_weaver
+    for p in POPULATION.values():
+        if p.styles == ("sinusoid",):
+            assert (p.params["sinusoid"]["amplitude"], p.params["sinusoid"]["frequency"]) not in few
+    msg = r"unknown person 'pop_weave'; did you mean 'pop_.*training population: pop_weave_a20_f20"
+    with pytest.raises(ConfigError, match=msg):
+        make_user("synthetic:person=pop_weave")
 
 
 @pytest.mark.parametrize(
