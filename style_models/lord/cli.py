@@ -41,6 +41,8 @@ def _config(args: argparse.Namespace) -> Any:
         data["seed"] = args.seed
     if args.persons:
         data["persons"] = [p.strip() for p in args.persons.split(",") if p.strip()]
+    if args.population:
+        data["population"] = [p.strip() for p in args.population.split(",") if p.strip()]
     if args.few_shot:
         data["eval_few_shot"] = [p.strip() for p in args.few_shot.split(",") if p.strip()]
     if args.tiny:
@@ -83,6 +85,8 @@ def add(sub: Any) -> None:
     p.add_argument("--seed", type=int, help="training seed (default 0)")
     p.add_argument("--persons", help="comma-separated labels to train on (default: all)")
     p.add_argument("--few-shot", help="comma-separated unseen labels for the few-shot figure")
+    p.add_argument("--population", help="comma-separated labels trained on to fill the style space, neither "
+                   "driven nor compared with in the model card's figures")
     p.add_argument("--tiny", action="store_true", help="the tests' tiny configuration (seconds)")
     p.add_argument("--no-eval", action="store_true", help="skip the model card's figures")
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")

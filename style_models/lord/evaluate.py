@@ -341,18 +341,26 @@ def format_figures(card: dict[str, Any]) -> str:
                          f"{sw['nll_swapped_mean']:.2f} |")
     il = ev.get("in_loop")
     if isinstance(il, dict):
+        anyc = any("nearest_any" in d for d in il["distance"].values())
         lines += ["", f"In the loop: {len(il['scenes'])} held-out scenes x {il['seeds']} seeds.", "",
                   "| LORD user | imitates | classifier recall (ceiling) | classifier majority | nearest synthetic "
-                  "(d') | own (d') | reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "(d') | own (d') | reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |"
+                  + (" nearest, population included (d') |" if anyc else ""),
+                  "|---|---|---|---|---|---|---|---|" + ("---|" if anyc else "")]
         for u, c in il["classifier"].items():
             d = il["distance"].get(u, {})
             want = c["imitates"]
             near = d.get("nearest")
-            lines.append(f"| {u} | {want} | {c['recall']:.2f} ({il['classifier_ceiling'].get(want, math.nan):.2f}) | "
-                         f"{c['predicted']} | {near} ({d.get('to', {}).get(near, math.nan):.1f}) | "
-                         f"{d.get('to', {}).get(want, math.nan):.1f} | {il['reach_and_stop'][u]:.2f} "
-                         f"({il['reach_and_stop_synthetic'].get(want, math.nan):.2f}) | {_free(il, u)} |")
+            ceil = il["classifier_ceiling"].get(want, math.nan)
+            line = (f"| {u} | {want} | {c['recall']:.2f} ({ceil:.2f}) | "
+                    f"{c['predicted']} | {near} ({d.get('to', {}).get(near, math.nan):.1f}) | "
+                    f"{d.get('to', {}).get(want, math.nan):.1f} | {il['reach_and_stop'][u]:.2f} "
+                    f"({il['reach_and_stop_synthetic'].get(want, math.nan):.2f}) | {_free(il, u)} |")
+            if anyc:
+                na = d.get("nearest_any")
+                both = {**d.get("to", {}), **d.get("to_others", {})}
+                line += f" {na} ({both.get(na, math.nan):.1f}) |"
+            lines.append(line)
         sp = il.get("spectral_peak", {})
         if sp:
             lines += ["", "Sinusoid person's turn-rate spectral peak: " + ", ".join(

@@ -2,27 +2,28 @@
 
     python -m style_models.lord.pretrained                     # record the persons if missing, then train
     python -m style_models.lord.pretrained --seed 1 --out runs/lord-s1   # the second training seed
-    python -m style_models.lord.pretrained --with-population --out runs/pop   # six persons + the population
+    python -m style_models.lord.pretrained --no-population --out runs/six   # the six persons alone
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
-out; seed 1) into ``data/lord-persons`` (about 3 min with two jobs), trains
-on six of them (``none``, ``sinusoid``, ``tremor``, ``drift``, ``slow``,
-``laggy`` styles) and keeps five unseen for the few-shot figure (K = 3):
-``gentle_weaver`` (another amplitude), ``quick_weaver`` (another frequency),
-``shaky_weaver`` (a composition), and ``spastic`` and ``noisy`` (styles the
-model never saw).
+out; seed 1) into ``data/lord-persons``, and the thirteen persons of the
+training population (``style_models.synthetic.POPULATION``: other weaving
+amplitudes and frequencies, other tremors, three compositions of two
+styles) on the same scenes into ``data/lord-population`` (about 2.5 min
+each with two jobs), merges the two into ``data/lord-training`` (``sctest
+demos merge``) and trains on six named persons (``none``, ``sinusoid``,
+``tremor``, ``drift``, ``slow``, ``laggy`` styles) plus the population. The
+population fills the style space between the six; the in-loop figures
+drive and compare with the named persons only. Five persons stay unseen
+for the few-shot figure (K = 3): ``gentle_weaver`` (another amplitude),
+``quick_weaver`` (another frequency), ``shaky_weaver`` (a composition none
+of the population has), and ``spastic`` and ``noisy`` (styles the model
+never saw).
 
-``--with-population`` records the thirteen persons of the training
-population (``style_models.synthetic.POPULATION``: other weaving amplitudes
-and frequencies, other tremors, three compositions of two styles) on the
-same scenes into ``data/lord-population``, merges the two into
-``data/lord-training`` (``sctest demos merge``) and trains on the six plus
-the population; the in-loop figures drive and compare with the named
-persons only. What it buys and costs: docs/style-model.md.
-
-The settings (:data:`SETTINGS`) put the head's sigma floor at 0.0002 and add
-one closed-loop round (the LORD users drive the training scenes with their
-synthetic demonstrators as shadow experts; ``style_models.lord.dagger``).
+The settings (:data:`SETTINGS`) put the head's sigma floor at 0.0002, the
+noise on the style codes at 0.03 of their spread (the population's codes
+lie closer together than the six's) and add one closed-loop round (the LORD
+users drive the training scenes with their synthetic demonstrators as
+shadow experts; ``style_models.lord.dagger``).
 Everything is explained, with what it bought, in docs/style-model.md.
 """
 
@@ -41,7 +42,7 @@ SCENES = 40
 SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
 SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
-            "sigma_min": 2e-4, "dagger_rounds": 1}
+            "sigma_min": 2e-4, "dagger_rounds": 1, "code_noise": 0.03}
 #: The training population (``style_models.synthetic.POPULATION``), recorded apart on the same scenes.
 POPULATION = list(_POPULATION)
 OUT = Path(__file__).resolve().parent.parent / "pretrained"
@@ -64,9 +65,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the training population's dataset (recorded when missing; same scenes)")
     p.add_argument("--training", default="data/lord-training",
                    help="the two merged, what the model trains on (made when missing)")
-    p.add_argument("--with-population", action="store_true",
-                   help="train on the training population too (not the shipped model's recipe yet: "
-                   "docs/style-model.md)")
+    p.add_argument("--no-population", action="store_true",
+                   help="train on the persons alone (the recipe before session 5: docs/style-model.md)")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--persons", default=",".join(PERSONS),
                    help="persons to train on (default: the shipped model's six); the unseen persons "
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     persons = [x.strip() for x in args.persons.split(",") if x.strip()]
     unseen = [x for x in UNSEEN if x not in persons]
-    population = [x for x in POPULATION if x not in persons] if args.with_population else []
+    population = [] if args.no_population else [x for x in POPULATION if x not in persons]
     parts = [(Path(args.demos), persons + unseen)]
     if population:
         parts.append((Path(args.population), population))
