@@ -29,7 +29,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/batch_scaling.py
 	$(BIN)/python bench/lord.py
 
-# the shipped LORD model (docs/style-model.md): records data/lord-persons when missing, then trains
+# the shipped LORD model (docs/style-model.md): records data/lord-persons and data/lord-population when missing, merges them, then trains
 lord-model: $(STAMP)
 	$(BIN)/python -m style_models.lord.pretrained
 

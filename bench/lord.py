@@ -143,12 +143,13 @@ def main() -> int:
         "Training, seconds per epoch on one thread ("
         f"{tr['dataset']['train_windows']} windows, {tr['dataset']['driver_samples']} driver samples): "
         + ", ".join(f"{k} {v:.2f} s" for k, v in tr["seconds_per_epoch"].items())
-        + ". Epochs scale linearly with the windows; the shipped model's training time is in its model card.",
+        + ". Epochs grow faster than the windows (the shipped model's 62620 windows: stage1 5.0 s an epoch); "
+        "its training time is in its model card.",
         "",
         f"Closed-loop round (pybullet, one process): {tr['closed_loop']['seconds']:.1f} s for "
         f"{tr['closed_loop']['episodes']} episodes ({tr['closed_loop']['driven_steps']} steps), "
         f"{tr['closed_loop']['seconds_per_episode']:.2f} s per episode; the shipped model drives "
-        "6 persons x 30 scenes.",
+        "19 persons (6 named + the population) x 30 scenes.",
         "",
     ]
     perf = ROOT / "docs" / "performance.md"

@@ -2,7 +2,7 @@
 
 ::
 
-    sctest evaluate-style style_models/pretrained --demos data/lord-persons --out runs/fidelity
+    sctest evaluate-style style_models/pretrained runs/lord-s1 --demos data/lord-training --out runs/fidelity
     sctest evaluate-style models/s0 models/s1 --demos data/lord-persons --scenes 4 --seeds 2 \
         --out runs/fidelity
     sctest evaluate-style models/s0 --train-seeds 2 --demos data/lord-persons --out runs/fidelity
