@@ -395,3 +395,24 @@ def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run,
         a = torch.load(d / "model.pt", weights_only=True)
         c = torch.load(tmp_path / kind / "model.pt", weights_only=True)
         assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a), kind
+
+
+def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a_class(demos_dir, tmp_path):
+    import json
+
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+
+    cfg = LordConfig.tiny(persons=["steady"], population=["weaver"], stage1_epochs=2, stage2_epochs=2,
+                          driver_epochs=2)
+    train(demos_dir, tmp_path / "m", cfg, stream=None, evaluate=False)
+    fig = evaluate([tmp_path / "m"], demos_dir, tmp_path / "out", scenes=1, seeds=1, unseen=["tremor"],
+                   ks=(1,), baselines=("bc",), new_persons=(), window=WINDOW, prefix=WINDOW, horizon=20, per_person=1,
+                   baseline_epochs=2, plots=False, stream=None)
+    assert fig["persons"]["trained"] == ["steady"] and fig["persons"]["population"] == ["weaver"]
+    assert fig["persons"]["unseen"] == ["tremor"]
+    assert "weaver" not in fig["persons"]["classifier_classes"]
+    assert not [r for r in fig["summary"] if r.endswith(":weaver")]
+    assert {"lord:steady", "bc:steady", "lord@k1:tremor", "bc@k1:tremor"} <= set(fig["summary"])
+    bc = json.loads((tmp_path / "out" / "baselines" / "model0" / "bc" / "model.json").read_text())
+    assert bc["persons"] == ["steady", "weaver"]  # the same data as the model, population included
