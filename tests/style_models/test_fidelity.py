@@ -407,8 +407,8 @@ def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a
                           driver_epochs=2)
     train(demos_dir, tmp_path / "m", cfg, stream=None, evaluate=False)
     fig = evaluate([tmp_path / "m"], demos_dir, tmp_path / "out", scenes=1, seeds=1, unseen=["tremor"],
-                   ks=(1,), baselines=("bc",), new_persons=(), window=WINDOW, prefix=WINDOW, horizon=20, per_person=1,
-                   baseline_epochs=2, plots=False, stream=None)
+                   ks=(1,), baselines=("bc",), new_persons=(), window=WINDOW, prefix=WINDOW, horizon=20,
+                   per_person=1, baseline_epochs=2, plots=False, stream=None)
     assert fig["persons"]["trained"] == ["steady"] and fig["persons"]["population"] == ["weaver"]
     assert fig["persons"]["unseen"] == ["tremor"]
     assert "weaver" not in fig["persons"]["classifier_classes"]
