@@ -57,6 +57,16 @@ def record(out: Path, persons: list[str], jobs: int) -> int:
                    "0.25", "--seed", str(SEED), "--out", str(out), "--jobs", str(jobs)])
 
 
+def merge(out: Path, parts: list[Path]) -> Path:
+    """``out``: the parts as one dataset, made again whenever a part was recorded again."""
+    from style_models.demos import Demonstrations
+
+    merged = Demonstrations.concat([Demonstrations.load(d) for d in parts], where=[str(d) for d in parts])
+    if not (out / "demos.npz").exists() or Demonstrations.load(out).content_hash() != merged.content_hash():
+        merged.save(out)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Record (unless ``--demos`` exists) and train the shipped model."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -64,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--population", default="data/lord-population",
                    help="the training population's dataset (recorded when missing; same scenes)")
     p.add_argument("--training", default="data/lord-training",
-                   help="the two merged, what the model trains on (made when missing)")
+                   help="the two merged, what the model trains on (made again when a part changed)")
     p.add_argument("--no-population", action="store_true",
                    help="train on the persons alone (the recipe before session 5: docs/style-model.md)")
     p.add_argument("--out", default=str(OUT))
@@ -91,16 +101,10 @@ def main(argv: list[str] | None = None) -> int:
             rc = record(d, who, args.jobs)
             if rc:
                 return rc
-    from style_models.demos import Demonstrations
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
-    demos: Path | Demonstrations = parts[0][0]
-    if len(parts) > 1:
-        demos = Path(args.training)
-        if not (demos / "demos.npz").exists():
-            Demonstrations.concat([Demonstrations.load(d) for d, _ in parts],
-                                  where=[str(d) for d, _ in parts]).save(demos)
+    demos = parts[0][0] if len(parts) == 1 else merge(Path(args.training), [d for d, _ in parts])
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
                 "seed": args.seed}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)

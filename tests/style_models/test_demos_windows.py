@@ -203,3 +203,14 @@ def test_merging_keeps_every_episode_and_unites_the_scenes(tmp_path) -> None:
 def test_merging_refuses_what_would_mix_two_things(b, match) -> None:
     with pytest.raises(DataError, match=match):
         Demonstrations.concat([_part(["p"], ["s0"]), b()], where=["A", "B"])
+
+
+def test_the_shipped_recipes_merge_is_made_again_when_a_part_changes(tmp_path) -> None:
+    from style_models.lord.pretrained import merge
+
+    _part(["p"], ["s0"]).save(tmp_path / "a")
+    _part(["q"], ["s1"]).save(tmp_path / "b")
+    first = Demonstrations.load(merge(tmp_path / "m", [tmp_path / "a", tmp_path / "b"])).content_hash()
+    _part(["q", "q"], ["s1", "s2"]).save(tmp_path / "b")  # the population recorded again
+    again = Demonstrations.load(merge(tmp_path / "m", [tmp_path / "a", tmp_path / "b"]))
+    assert again.content_hash() != first and len(again) == 3
