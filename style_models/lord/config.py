@@ -51,6 +51,8 @@ class LordConfig(BaseModel):
                                   "(0.05 made every person hold the stick twice as often in the loop: "
                                   "the hold class needs the exact previous deflection)")
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
+    driver_code_lr: float = Field(0.0, ge=0, description="learning rate of the person codes in the driver's "
+                                  "epochs / lr (0: the Stage-1 codes stay as Stage 1 left them)")
     # ---- closed-loop rounds (DAgger) with the demonstrators as experts (style_models.lord.dagger)
     dagger_rounds: int = Field(0, ge=0, description="rounds of driving the training scenes with the LORD "
                                "users and training the driver on their demonstrators' answers (0: none; "

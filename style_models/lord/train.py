@@ -178,6 +178,8 @@ class Trainer:
         else:
             lr = c.lr * (c.dagger_lr if stage == "dagger" else 1.0)
             groups = [{"params": list(m.driver.parameters()), "lr": lr}]
+            if c.driver_code_lr > 0:
+                groups.append({"params": [m.styles], "lr": lr * c.driver_code_lr})
             betas = (0.9, 0.999)
         for g in groups:
             g["base_lr"] = g["lr"]
@@ -416,8 +418,8 @@ class Trainer:
         cols = np.array([j * ROW + k for j in range(H) for k in (*POSE_COLS, *SPEED_COLS)])
         cols_t = torch.from_numpy(cols)
         jcols = torch.from_numpy(np.array([j * ROW + k for j in range(H) for k in JOY_COLS]))
-        styles = m.styles.detach()
-        spread = float(styles.std()) if len(styles) > 1 else 1.0
+        styles = m.styles if c.driver_code_lr > 0 else m.styles.detach()
+        spread = float(styles.detach().std()) if len(styles) > 1 else 1.0
         m.style_sd.fill_(max(spread, 1e-6))
         tot = 0.0
         for idx in self._batches(len(d.x)):

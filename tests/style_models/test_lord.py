@@ -583,3 +583,25 @@ def test_closed_loop_rounds_keep_the_answers_near_the_goal_and_resume_alike(demo
     sb = torch.load(b / "model.pt", weights_only=True)
     for k in sa:
         assert torch.equal(sa[k], sb[k]), k
+
+
+def test_the_driver_moves_the_person_codes_only_when_asked(demos_dir, tmp_path):
+    """driver_code_lr > 0: the driver's likelihood shapes the codes too; 0: they stay as Stage 1 left them."""
+    import torch
+
+    base = dict(stage1_epochs=3, stage2_epochs=1, driver_epochs=3)
+    codes = {}
+    for lr in (0.0, 5.0):
+        seen = {}
+
+        def grab(tr, seen=seen):
+            seen["end"] = tr.model.styles.detach().clone()
+
+        cfg = LordConfig.tiny(driver_code_lr=lr, **base)
+        train(demos_dir, tmp_path / str(lr), cfg, stream=None, evaluate=False, max_epochs=4, keep_state=True)
+        state = torch.load(tmp_path / str(lr) / "train_state.pt", weights_only=True)
+        stage1 = state["tensors"]["model.styles"].clone()  # after Stage 1 and 2, before the driver
+        train(demos_dir, tmp_path / str(lr), cfg, stream=None, evaluate=False, on_done=grab)
+        codes[lr] = (stage1, seen["end"])
+    assert torch.equal(*codes[0.0])
+    assert not torch.allclose(*codes[5.0])
