@@ -157,12 +157,6 @@ def record(
     return Demonstrations.from_episodes(eps, dt=eps[0].t[1] - eps[0].t[0])
 
 
-def _merge(a: Demonstrations, b: Demonstrations | None) -> Demonstrations:
-    if b is None:
-        return a
-    return Demonstrations.from_episodes([*a.episodes(), *b.episodes()], dt=a.dt, info=a.info)
-
-
 def _subset_dir(demos: Demonstrations, person: str, n: int, out: Path) -> tuple[Path, int]:
     """Save the first ``n`` train episodes of ``person`` in ``out``; returns the directory and the count."""
     m = (demos.label == person) & (demos.split == "train")
@@ -513,7 +507,7 @@ def evaluate(
         new_demos = Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
         new_demos.save(out / "new_persons")
         timings["record_new_persons_s"] = time.perf_counter() - t0
-    synthetic = _merge(demos, new_demos)
+    synthetic = demos if new_demos is None else Demonstrations.concat([demos, new_demos])
     held_ids = {s.id for s in held_out}
     # the reference: train scenes plus the evaluated held-out scenes
     keep = (synthetic.split == "train") | np.isin(synthetic.scene, list(held_ids))
