@@ -36,6 +36,8 @@ from style_models.lord import features as F
 from style_models.lord import head
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "pretrained"
+#: Default weight of the few-shot code's pull toward the trained codes (``embed_demos``; docs/style-model.md).
+PRIOR = 1.0
 
 _MODELS: dict[tuple[str, float], tuple[Any, dict[str, Any]]] = {}
 _CODES: dict[tuple[Any, ...], np.ndarray] = {}
@@ -70,6 +72,8 @@ class LordParams(BaseModel):
         "encoder's mean over their windows")
     label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
     steps: int = Field(300, ge=1, description="optimisation steps for a new person's code")
+    prior: float = Field(PRIOR, ge=0, description="weight of the pull of a new person's optimised code "
+                         "toward the nearest trained persons' codes (0: none)")
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
 
 
@@ -273,14 +277,18 @@ def _joystick(v: float, omega: float, prof: Any) -> tuple[float, float]:
 
 
 def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, method: str = "optimise",
-                steps: int = 300, seed: int = 0) -> np.ndarray:
+                steps: int = 300, seed: int = 0, prior: float = PRIOR) -> np.ndarray:
     """A style code (style_dim,) for the person of ``demos`` from ``k`` of their demonstrations.
 
     ``encoder``: the mean of the style encoder over their windows.
     ``optimise``: starting there, the code that best explains the
     demonstrations with every network frozen: the generator's reconstruction
     of their windows (Eq. 1, with content codes fitted alongside, started at
-    the content encoder's) plus the driver's likelihood of their commands.
+    the content encoder's) plus the driver's likelihood of their commands,
+    plus ``prior`` times a soft distance to the trained persons' codes
+    (``-logsumexp(-d2)``, ``d2`` the squared distance to each code in units
+    of the codes' spread per dimension): it keeps a style the model cannot
+    compose from wandering out of the region its driver was trained on.
     """
     import torch
 
@@ -309,6 +317,8 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
         content0 = model.content_encoder(masked)
     content = torch.nn.Parameter(content0.clone())
     opt = torch.optim.Adam([{"params": [code], "lr": 0.05}, {"params": [content], "lr": 0.05}])
+    styles = model.styles.detach()
+    scale = float(styles.std()) ** 2 * styles.shape[1]
     for p in model.parameters():
         p.requires_grad_(False)
     try:
@@ -319,6 +329,9 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
             out = model.drive(xs[j], code.expand(len(j), -1))
             nll = head.nll(out, tt[j], pt[j], cfg.components, cfg.sigma_min).mean()
             loss = rec + nll + cfg.content_l2 * (content[i] ** 2).sum(1).mean()
+            if prior:
+                d2 = ((code[None] - styles) ** 2).sum(1) / scale
+                loss = loss - prior * torch.logsumexp(-d2, 0)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -352,9 +365,10 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
             raise ConfigError(f"no person {label!r} in {path} (it holds {', '.join(labels)})",
                               path=f"{where}.label", value=label)
         demos = demos.select(demos.label == label)
-        key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, p.method, p.steps)
+        key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, p.method, p.steps, p.prior)
         if key not in _CODES:
-            _CODES[key] = embed_demos(model, card, demos, k=p.k, method=p.method, steps=p.steps)
+            _CODES[key] = embed_demos(model, card, demos, k=p.k, method=p.method, steps=p.steps,
+                                       prior=p.prior)
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature)
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature)
 

@@ -387,6 +387,24 @@ def test_few_shot_code_from_k_demonstrations(trained, demos_dir):
     assert np.all(np.isfinite(r["cmd"]))
 
 
+def test_few_shot_prior_pulls_the_code_toward_the_trained_codes(trained, demos_dir):
+    from style_models.demos import Demonstrations
+
+    _, model, card = trained
+    d = Demonstrations.load(demos_dir)
+    weaver = d.select(d.label == "weaver")
+    codes = model.styles.detach().numpy()
+
+    def nearest(c):
+        return float(np.min(np.linalg.norm(codes - c, axis=1)))
+
+    free = embed_demos(model, card, weaver, k=2, steps=100, prior=0.0)
+    pulled = embed_demos(model, card, weaver, k=2, steps=100, prior=50.0)
+    assert nearest(pulled) < 0.5 * nearest(free)
+    with pytest.raises(ConfigError, match="prior"):
+        make_user(f"lord:demos={demos_dir}", {"model": str(trained[0]), "label": "weaver", "prior": -1})
+
+
 def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
     from harness.cli import main
 
