@@ -63,8 +63,13 @@ def cmd_train_lord(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    from style_models.lord.train import train
+    from style_models.lord.train import reevaluate, train
 
+    if args.evaluate_only:
+        card = reevaluate(args.demos, args.out)
+        print(f"evaluated {args.out} again in {card['evaluation_time_s']:.0f} s -> {args.out}/model.json",
+              file=sys.stderr)
+        return 0
     cfg = _config(args)
     card = train(args.demos, args.out, cfg, evaluate=not args.no_eval, keep_state=args.keep_state, jobs=args.jobs)
     assert card is not None
@@ -89,6 +94,8 @@ def add(sub: Any) -> None:
                    "driven nor compared with in the model card's figures")
     p.add_argument("--tiny", action="store_true", help="the tests' tiny configuration (seconds)")
     p.add_argument("--no-eval", action="store_true", help="skip the model card's figures")
+    p.add_argument("--evaluate-only", action="store_true", help="compute the card's figures of the model "
+                   "already in --out again (its weights are kept; --demos must be its training dataset)")
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes of the closed-loop rounds "

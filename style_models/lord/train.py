@@ -512,3 +512,35 @@ def train(
     if on_done:
         on_done(tr)
     return card
+
+
+def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
+               stream: IO[str] | None = sys.stderr) -> dict[str, Any]:
+    """Compute the model card's figures of the trained model in ``out`` again, with the current code.
+
+    The weights are not touched; the card's ``evaluation`` is replaced (the
+    content codes' spread, which needs the training state, is kept from the
+    old card) and ``evaluation_time_s`` updated. For a model card made
+    before a change of the evaluation or of the few-shot embedding.
+    """
+    from style_models.lord.checkpoint import CARD, SCHEMA, load_model
+    from style_models.lord.evaluate import evaluate_model
+
+    out = Path(out)
+    model, card = load_model(out)
+    data = demos if isinstance(demos, Demonstrations) else Demonstrations.load(demos)
+    digest = data.content_hash()
+    want = (card.get("dataset") or {}).get("content_hash")
+    if want and want != digest:
+        raise DataError(f"{out / CARD}: the model was trained on dataset {want[:12]}..., not on "
+                        f"{demos if not isinstance(demos, Demonstrations) else 'the given dataset'} ({digest[:12]}...): "
+                        "evaluate it on the dataset it was trained on")
+    t0 = time.perf_counter()
+    ev = evaluate_model(model, card, data, out, stream=stream)
+    old = card.get("evaluation") or {}
+    kept = {k: old[k] for k in ("content_code_std", "content_noise") if k in old}
+    card["evaluation"] = {**kept, **ev}
+    card["evaluation_time_s"] = time.perf_counter() - t0
+    write_json(out / CARD, {**card, "schema": SCHEMA})
+    return card
+

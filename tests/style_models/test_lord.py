@@ -412,6 +412,22 @@ def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
                "--set", "stage1_epochs=2", "--set", "stage2_epochs=1", "--set", "driver_epochs=1"])
     assert rc == 0
     assert (tmp_path / "model.pt").exists() and "trained 3 persons" in capsys.readouterr().err
+    # the card's figures computed again for the model already there: weights kept, evaluation added
+    weights = (tmp_path / "model.pt").read_bytes()
+    assert "evaluation" not in json.loads((tmp_path / "model.json").read_text())
+    assert main(["train", "lord", "--demos", str(demos_dir), "--out", str(tmp_path), "--evaluate-only"]) == 0
+    card = json.loads((tmp_path / "model.json").read_text())
+    assert card["evaluation"]["teacher_forced"]["one_step"] and card["evaluation_time_s"] > 0
+    assert (tmp_path / "model.pt").read_bytes() == weights and "evaluated" in capsys.readouterr().err
+    other = tmp_path / "other_demos"
+    from style_models.demos import Demonstrations
+
+    d = Demonstrations.load(demos_dir)
+    d.select(d.label == d.labels[0]).save(other)
+    assert main(["train", "lord", "--demos", str(other), "--out", str(tmp_path), "--evaluate-only"]) == 2
+    assert "trained on dataset" in capsys.readouterr().err
+    assert main(["train", "lord", "--demos", str(demos_dir), "--out", str(other), "--evaluate-only"]) == 2
+    assert "no model card" in capsys.readouterr().err
     rc = main(["train", "lord", "--demos", str(demos_dir), "--out", str(tmp_path), "--set", "widnow=3"])
     assert rc == 2 and "widnow" in capsys.readouterr().err
 
