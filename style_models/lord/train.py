@@ -532,9 +532,9 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
     digest = data.content_hash()
     want = (card.get("dataset") or {}).get("content_hash")
     if want and want != digest:
-        raise DataError(f"{out / CARD}: the model was trained on dataset {want[:12]}..., not on "
-                        f"{demos if not isinstance(demos, Demonstrations) else 'the given dataset'} ({digest[:12]}...): "
-                        "evaluate it on the dataset it was trained on")
+        given = demos if not isinstance(demos, Demonstrations) else "the given dataset"
+        raise DataError(f"{out / CARD}: the model was trained on dataset {want[:12]}..., not on {given} "
+                        f"({digest[:12]}...): evaluate it on the dataset it was trained on")
     t0 = time.perf_counter()
     ev = evaluate_model(model, card, data, out, stream=stream)
     old = card.get("evaluation") or {}
