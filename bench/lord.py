@@ -45,7 +45,7 @@ def inference(model_dir: str | None, n: int) -> dict:
     import torch
 
     from harness.registry import make_user
-    from style_models.lord.user import LordUser, load_cached, person_code
+    from style_models.lord.user import DEFAULT_MODEL, PRIOR, LordUser, embed_demos, load_cached, person_code
 
     model, card = load_cached(model_dir)
     person = card["persons"][0]
@@ -69,6 +69,18 @@ def inference(model_dir: str | None, n: int) -> dict:
         out[f"driver_batch64_ms_per_step_threads{threads}"] = 1e3 * t / 64
     torch.set_num_threads(1)
     out["act_vs_planner"] = out["act_ms_threads1"] / out["planner_act_ms"]
+    # a new person's code from K = 3 demonstrations (lord:demos=...), once per objective
+    few = sorted((Path(model_dir or DEFAULT_MODEL) / "few_shot").glob("*/demos.npz"))
+    if few:
+        from style_models.demos import Demonstrations
+
+        d = Demonstrations.load(few[0].parent)
+        out["embed_person"] = d.labels[0]
+        embed_demos(model, card, d, k=3, steps=5)  # warm-up, not timed
+        for prior in (0.0, PRIOR):
+            t0 = time.perf_counter()
+            embed_demos(model, card, d, k=3, prior=prior)
+            out[f"embed_k3_s_prior{prior:g}"] = time.perf_counter() - t0
     return out
 
 
@@ -90,7 +102,8 @@ def training(demos: str | None, quick: bool) -> dict:
     from style_models.lord.pretrained import SETTINGS
 
     loop_scenes = 2 if quick else 4
-    shipped = {k: SETTINGS[k] for k in ("gen_hidden", "sigma_min", "dagger_rounds")}
+    keys = ("gen_hidden", "sigma_min", "dagger_rounds", "code_noise", "driver_code_lr")
+    shipped = {k: SETTINGS[k] for k in keys}
     cfg = LordConfig(**shipped, stage1_epochs=2, stage2_epochs=2, driver_epochs=2, eval_seeds=0,
                      dagger_epochs=2, dagger_scenes=loop_scenes)
     card = train(demos, tmp / "model", cfg, stream=None, evaluate=False)
@@ -152,6 +165,13 @@ def main() -> int:
         "19 persons (6 named + the population) x 30 scenes.",
         "",
     ]
+    if "embed_person" in inf:
+        timed = [k for k in inf if k.startswith("embed_k3_s_prior") and k != "embed_k3_s_prior0"]
+        p0, p1 = inf["embed_k3_s_prior0"], inf[timed[0]]
+        lines[-1:-1] = ["", f"A new person's code from K = 3 demonstrations (`lord:demos=...`, 300 steps, "
+                        f"{inf['embed_person']}): {p1:.2f} s with the pull toward the trained codes "
+                        f"(`prior`), {p0:.2f} s without ({p1 / p0:.2f}x; the pull adds one distance to each "
+                        "trained code a step); once per user, cached."]
     perf = ROOT / "docs" / "performance.md"
     text = perf.read_text() if perf.exists() else "# Performance\n"
     section = "\n".join(lines[1:])
