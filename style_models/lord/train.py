@@ -543,4 +543,3 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
     card["evaluation_time_s"] = time.perf_counter() - t0
     write_json(out / CARD, {**card, "schema": SCHEMA})
     return card
-
