@@ -53,6 +53,9 @@ class LordConfig(BaseModel):
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
     driver_code_lr: float = Field(0.0, ge=0, description="learning rate of the person codes in the driver's "
                                   "epochs / lr (0: the Stage-1 codes stay as Stage 1 left them)")
+    code_encoder_epochs: int = Field(0, ge=0, description="epochs of a copy of the style encoder fitted, "
+                                     "last, to the codes as the driver left them (0: none; lord:demos then "
+                                     "starts from the style encoder, which predicts the Stage-1 codes)")
     # ---- closed-loop rounds (DAgger) with the demonstrators as experts (style_models.lord.dagger)
     dagger_rounds: int = Field(0, ge=0, description="rounds of driving the training scenes with the LORD "
                                "users and training the driver on their demonstrators' answers (0: none; "

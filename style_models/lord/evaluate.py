@@ -57,7 +57,8 @@ def teacher_forced(model: Any, card: dict[str, Any], demos: Demonstrations, spli
         enc = []
         for a in range(0, len(w), 2048):
             idx = np.arange(a, min(a + 2048, len(w)))
-            enc.append(model.style_encoder(model.masked(model.norm_window(torch.from_numpy(F.style_windows(w, idx))))))
+            wn = model.norm_window(torch.from_numpy(F.style_windows(w, idx)))
+            enc.append(model.encode_style(model.masked(wn)))
         s = torch.cat(enc) if enc else torch.zeros(0, codes.shape[1])
         pred = torch.cdist(s, codes).argmin(1).numpy() if len(s) else np.zeros(0, int)
         eps = np.unique(w.episode)

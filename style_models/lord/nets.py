@@ -116,6 +116,8 @@ class LordModel(nn.Module):
         self.register_buffer("drv_mu", torch.zeros(width))
         self.register_buffer("drv_sd", torch.ones(width))
         self.register_buffer("style_sd", torch.ones(1))
+        if cfg.code_encoder_epochs > 0:  # the style encoder refitted to the driver's codes (train.py, "recode");
+            self.code_encoder = Encoder(cfg, cfg.style_dim)  # made last: the other weights start as without it
 
     def norm_window(self, w: torch.Tensor) -> torch.Tensor:
         """Standardise windows (B, X, 26)."""
@@ -128,6 +130,12 @@ class LordModel(nn.Module):
         out = wn.clone()
         out[:, -1, list(MASKED_COLS)] = 0.0
         return out
+
+    def encode_style(self, masked: torch.Tensor) -> torch.Tensor:
+        """Per-window style codes (B, style_dim) in the driver's code space: the code encoder when the
+        model has one, else the Stage-2 style encoder."""
+        enc = self.code_encoder if hasattr(self, "code_encoder") else self.style_encoder
+        return enc(masked)
 
     def drive(self, xn: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread."""

@@ -25,7 +25,8 @@ lie closer together than the six's) and add one closed-loop round (the LORD
 users drive the training scenes with their synthetic demonstrators as
 shadow experts; ``style_models.lord.dagger``), and let the driver's
 likelihood move the person codes (``driver_code_lr``), which pulls the
-crowded Stage-1 codes apart.
+crowded Stage-1 codes apart, with a code encoder refitted to the moved
+codes at the end (``code_encoder_epochs``).
 Everything is explained, with what it bought, in docs/style-model.md.
 """
 
@@ -44,7 +45,8 @@ SCENES = 40
 SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
 SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
-            "sigma_min": 2e-4, "dagger_rounds": 1, "code_noise": 0.03, "driver_code_lr": 1.0}
+            "sigma_min": 2e-4, "dagger_rounds": 1, "code_noise": 0.03, "driver_code_lr": 1.0,
+            "code_encoder_epochs": 5}
 #: The training population (``style_models.synthetic.POPULATION``), recorded apart on the same scenes.
 POPULATION = list(_POPULATION)
 OUT = Path(__file__).resolve().parent.parent / "pretrained"

@@ -47,7 +47,7 @@ from style_models.lord.head import nll as head_nll
 
 STATE_PT = "train_state.pt"
 STATE_JSON = "train_state.json"
-STAGES = ("stage1", "stage2", "driver", "dagger")
+STAGES = ("stage1", "stage2", "driver", "dagger", "recode")
 DAGGER_NPZ = "dagger_data.npz"
 #: Where a closed-loop round saves the driver for the LORD users to load (removed after the round).
 DAGGER_MODEL = "dagger_model"
@@ -138,7 +138,7 @@ class Trainer:
         m.drv_sd.copy_(d.x.std(0).clamp_min(1e-3))
         self.content = torch.nn.Parameter(0.05 * torch.randn(len(d.windows), cfg.content_dim, generator=self.gen))
         self.epochs = {"stage1": cfg.stage1_epochs, "stage2": cfg.stage2_epochs, "driver": cfg.driver_epochs,
-                       "dagger": cfg.dagger_rounds * cfg.dagger_epochs}
+                       "dagger": cfg.dagger_rounds * cfg.dagger_epochs, "recode": cfg.code_encoder_epochs}
         self.losses: dict[str, list[dict[str, float]]] = {s: [] for s in STAGES}
         self.done = 0
         self.elapsed = 0.0
@@ -175,6 +175,8 @@ class Trainer:
         elif stage == "stage2":
             groups = [{"params": [*m.generator.parameters(), *m.style_encoder.parameters(),
                                   *m.content_encoder.parameters()], "lr": c.lr}]
+        elif stage == "recode":
+            groups = [{"params": list(m.code_encoder.parameters()), "lr": c.lr}]
         else:
             lr = c.lr * (c.dagger_lr if stage == "dagger" else 1.0)
             groups = [{"params": list(m.driver.parameters()), "lr": lr}]
@@ -263,6 +265,8 @@ class Trainer:
                 if e == 0 and len(self.dagger) == r:
                     self.dagger_round(r)
                     self.opt_stage = ""  # a fresh optimiser each round
+            if stage == "recode" and e == 0:  # the code encoder starts as the style encoder
+                self.model.code_encoder.load_state_dict(self.model.style_encoder.state_dict())
             if self.opt_stage != stage:
                 self.opt = self.make_opt(stage)
                 self.opt_stage = stage
@@ -405,6 +409,26 @@ class Trainer:
             sums += np.array([rec.item(), ls.item(), lc.item()]) * len(idx)
         sums /= len(d.windows)
         return {"recon": sums[0], "style": sums[1], "content": sums[2]}
+
+    def epoch_recode(self) -> dict[str, float]:
+        """The code encoder regresses the codes as the driver left them (``code_encoder_epochs``)."""
+        import torch
+
+        m, d = self.model, self.data
+        codes = m.styles.detach()
+        tot = 0.0
+        # its own generator per epoch: the stage gives the same encoder whether it runs at the end of a
+        # training or on a model trained without it (the weights before it being the same)
+        g = torch.Generator().manual_seed(self.cfg.seed + 7919 * (1 + len(self.losses["recode"])))
+        perm = torch.randperm(len(d.windows), generator=g)
+        for idx in (perm[a : a + self.cfg.batch] for a in range(0, len(perm), self.cfg.batch)):
+            s = m.code_encoder(m.masked(m.norm_window(d.windows[idx])))
+            loss = torch.nn.functional.mse_loss(s, codes[d.wy[idx]])
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+            tot += loss.item() * len(idx)
+        return {"style": tot / len(d.windows)}
 
     def epoch_driver(self, weights: Any = None) -> dict[str, float]:
         """Negative log-likelihood of each stick axis's observed deflection, with noise on the history.

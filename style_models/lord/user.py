@@ -280,7 +280,8 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
                 steps: int = 300, seed: int = 0, prior: float = PRIOR) -> np.ndarray:
     """A style code (style_dim,) for the person of ``demos`` from ``k`` of their demonstrations.
 
-    ``encoder``: the mean of the style encoder over their windows.
+    ``encoder``: the mean of the style encoder over their windows (the code
+    encoder's, when the model has one: ``code_encoder_epochs``).
     ``optimise``: starting there, the code that best explains the
     demonstrations with every network frozen: the generator's reconstruction
     of their windows (Eq. 1, with content codes fitted alongside, started at
@@ -304,7 +305,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     with torch.no_grad():
         wins = model.norm_window(torch.from_numpy(style_windows(w, np.arange(len(w)))))
         masked = model.masked(wins)
-        pooled = model.style_encoder(masked).mean(0)
+        pooled = model.encode_style(masked).mean(0)
     if method == "encoder":
         return pooled.numpy().copy()
     dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)

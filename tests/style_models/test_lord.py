@@ -639,3 +639,37 @@ def test_the_driver_moves_the_person_codes_only_when_asked(demos_dir, tmp_path):
         codes[lr] = (stage1, seen["end"])
     assert torch.equal(*codes[0.0])
     assert not torch.allclose(*codes[5.0])
+
+
+def test_the_code_encoder_predicts_the_codes_the_driver_moved(demos_dir, tmp_path):
+    """code_encoder_epochs > 0: a copy of the style encoder refitted to the moved codes, used by lord:demos."""
+    import torch
+
+    from style_models.demos import Demonstrations
+
+    cfg = LordConfig.tiny(stage1_epochs=20, stage2_epochs=10, driver_epochs=10, driver_code_lr=20.0,
+                          code_encoder_epochs=10)
+    train(demos_dir, tmp_path, cfg, stream=None, evaluate=False)
+    model, card = load_model(tmp_path)  # the code encoder survives the checkpoint round trip
+    assert hasattr(model, "code_encoder") and card["losses"]["recode"]
+    train(demos_dir, tmp_path / "without", cfg.model_copy(update={"code_encoder_epochs": 0}), stream=None,
+          evaluate=False)
+    without, _ = load_model(tmp_path / "without")  # the stage comes last and changes nothing else
+    assert not hasattr(without, "code_encoder")
+    ref = without.state_dict()
+    assert all(torch.equal(v, ref[k]) for k, v in model.state_dict().items() if not k.startswith("code_encoder."))
+    d = Demonstrations.load(demos_dir)
+    w = d.windows(cfg.window, cfg.stride, form="canonical", pad=0, split="train", labels=card["persons"])
+    with torch.no_grad():
+        x = model.masked(model.norm_window(torch.from_numpy(F.style_windows(w, np.arange(len(w))))))
+        want = model.styles[torch.from_numpy(w.y)]
+        err_code = float(((model.code_encoder(x) - want) ** 2).mean())
+        err_style = float(((model.style_encoder(x) - want) ** 2).mean())
+    assert err_code < 0.5 * err_style
+    weaver = d.select(d.label == "weaver")
+    c = embed_demos(model, card, weaver, k=2, method="encoder")
+    with torch.no_grad():
+        wk = weaver.select(np.isin(np.arange(len(weaver)), np.flatnonzero(weaver.split == "train")[:2]))
+        ww = wk.windows(cfg.window, cfg.stride, form="canonical", pad=cfg.window - 1)
+        xk = model.masked(model.norm_window(torch.from_numpy(F.style_windows(ww, np.arange(len(ww))))))
+        assert np.allclose(c, model.code_encoder(xk).mean(0).numpy(), atol=1e-6)
