@@ -132,8 +132,10 @@ class LordModel(nn.Module):
         return out
 
     def encode_style(self, masked: torch.Tensor) -> torch.Tensor:
-        """Per-window style codes (B, style_dim) in the driver's code space: the code encoder when the
-        model has one, else the Stage-2 style encoder."""
+        """Per-window style codes (B, style_dim) in the driver's code space.
+
+        The code encoder when the model has one, else the Stage-2 style encoder.
+        """
         enc = self.code_encoder if hasattr(self, "code_encoder") else self.style_encoder
         return enc(masked)
 
