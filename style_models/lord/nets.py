@@ -116,8 +116,10 @@ class LordModel(nn.Module):
         self.register_buffer("drv_mu", torch.zeros(width))
         self.register_buffer("drv_sd", torch.ones(width))
         self.register_buffer("style_sd", torch.ones(1))
-        if cfg.code_encoder_epochs > 0:  # the style encoder refitted to the driver's codes (train.py, "recode");
-            self.code_encoder = Encoder(cfg, cfg.style_dim)  # made last: the other weights start as without it
+        if cfg.code_encoder_epochs > 0:
+            # the style encoder refitted to the driver's codes (train.py, "recode"); made last, so that
+            # every other weight starts as it does without it
+            self.code_encoder = Encoder(cfg, cfg.style_dim)
 
     def norm_window(self, w: torch.Tensor) -> torch.Tensor:
         """Standardise windows (B, X, 26)."""

@@ -642,7 +642,7 @@ def test_the_driver_moves_the_person_codes_only_when_asked(demos_dir, tmp_path):
 
 
 def test_the_code_encoder_predicts_the_codes_the_driver_moved(demos_dir, tmp_path):
-    """code_encoder_epochs > 0: a copy of the style encoder refitted to the moved codes, used by lord:demos."""
+    """code_encoder_epochs > 0: a copy of the style encoder refitted to the moved codes (lord:demos uses it)."""
     import torch
 
     from style_models.demos import Demonstrations
@@ -657,7 +657,8 @@ def test_the_code_encoder_predicts_the_codes_the_driver_moved(demos_dir, tmp_pat
     without, _ = load_model(tmp_path / "without")  # the stage comes last and changes nothing else
     assert not hasattr(without, "code_encoder")
     ref = without.state_dict()
-    assert all(torch.equal(v, ref[k]) for k, v in model.state_dict().items() if not k.startswith("code_encoder."))
+    state = model.state_dict()
+    assert all(torch.equal(v, ref[k]) for k, v in state.items() if not k.startswith("code_encoder."))
     d = Demonstrations.load(demos_dir)
     w = d.windows(cfg.window, cfg.stride, form="canonical", pad=0, split="train", labels=card["persons"])
     with torch.no_grad():
