@@ -642,7 +642,7 @@ def test_the_driver_moves_the_person_codes_only_when_asked(demos_dir, tmp_path):
 
 
 def test_the_code_encoder_predicts_the_codes_the_driver_moved(demos_dir, tmp_path):
-    """code_encoder_epochs > 0: a copy of the style encoder refitted to the moved codes (lord:demos uses it)."""
+    """code_encoder_epochs > 0: the style encoder refitted to the moved codes (lord:demos uses it)."""
     import torch
 
     from style_models.demos import Demonstrations
