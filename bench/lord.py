@@ -77,10 +77,11 @@ def inference(model_dir: str | None, n: int) -> dict:
         d = Demonstrations.load(few[0].parent)
         out["embed_person"] = d.labels[0]
         embed_demos(model, card, d, k=3, steps=5)  # warm-up, not timed
-        for prior in (0.0, PRIOR):
+        out["embed_prior"] = PRIOR
+        for key, prior in (("embed_k3_s_no_prior", 0.0), ("embed_k3_s", PRIOR)):
             t0 = time.perf_counter()
             embed_demos(model, card, d, k=3, prior=prior)
-            out[f"embed_k3_s_prior{prior:g}"] = time.perf_counter() - t0
+            out[key] = time.perf_counter() - t0
     return out
 
 
@@ -166,12 +167,11 @@ def main() -> int:
         "",
     ]
     if "embed_person" in inf:
-        timed = [k for k in inf if k.startswith("embed_k3_s_prior") and k != "embed_k3_s_prior0"]
-        p0, p1 = inf["embed_k3_s_prior0"], inf[timed[0]]
+        p0, p1 = inf["embed_k3_s_no_prior"], inf["embed_k3_s"]
         lines[-1:-1] = ["", f"A new person's code from K = 3 demonstrations (`lord:demos=...`, 300 steps, "
                         f"{inf['embed_person']}): {p1:.2f} s with the pull toward the trained codes "
-                        f"(`prior`), {p0:.2f} s without ({p1 / p0:.2f}x; the pull adds one distance to each "
-                        "trained code a step); once per user, cached."]
+                        f"(`prior` {inf['embed_prior']:g}), {p0:.2f} s without ({p1 / p0:.2f}x; the pull adds "
+                        "one distance to each trained code a step); once per user, cached."]
     perf = ROOT / "docs" / "performance.md"
     text = perf.read_text() if perf.exists() else "# Performance\n"
     section = "\n".join(lines[1:])

@@ -50,8 +50,15 @@ def save_model(model: Any, card: dict[str, Any], out: str | Path) -> Path:
     tmp = out / (WEIGHTS + ".tmp")
     torch.save(state, tmp)
     os.replace(tmp, out / WEIGHTS)
-    write_json(out / CARD, {"schema": SCHEMA, **card})
+    save_card(card, out)
     return out
+
+
+def save_card(card: dict[str, Any], out: str | Path) -> Path:
+    """Write ``OUT/model.json`` alone (a card whose weights are already there); returns its path."""
+    path = Path(out) / CARD
+    write_json(path, {"schema": SCHEMA, **card})
+    return path
 
 
 def read_card(path: str | Path) -> dict[str, Any]:

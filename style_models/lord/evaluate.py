@@ -310,8 +310,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     lord = record_users(users, scenes, cfg.eval_seeds, stream)
     if lord is not None:
         lord.save(out / "in_loop")
-        compared = driven + [p for p in cfg.eval_few_shot if p not in driven]
-        ev["in_loop"] = compare(demos, lord, labels=compared if cfg.population else None)
+        # the population is training data: every other person of the dataset is compared with
+        ev["in_loop"] = compare(demos, lord, labels=[x for x in demos.labels if x not in cfg.population])
         ev["in_loop"]["scenes"] = [s.id for s in scenes]
         ev["in_loop"]["seeds"] = cfg.eval_seeds
     return ev

@@ -32,7 +32,7 @@ import numpy as np
 
 from harness.errors import DataError
 from style_models.demos import Demonstrations
-from style_models.lord.checkpoint import save_model, write_json
+from style_models.lord.checkpoint import save_card, save_model, write_json
 from style_models.lord.config import LordConfig
 from style_models.lord.features import (
     GOAL_DISTANCE_COL,
@@ -358,10 +358,11 @@ class Trainer:
         """A driver epoch on the demonstrations plus the closed-loop answers (their turn axis unweighted)."""
         return self.epoch_driver(self.weights)
 
-    def _batches(self, n: int) -> list[Any]:
+    def _batches(self, n: int, gen: Any = None) -> list[Any]:
+        """Shuffled index batches of ``n`` items, drawn from ``gen`` (default: the run's generator)."""
         import torch
 
-        perm = torch.randperm(n, generator=self.gen)
+        perm = torch.randperm(n, generator=self.gen if gen is None else gen)
         b = self.cfg.batch
         return [perm[a : a + b] for a in range(0, n, b)]
 
@@ -420,8 +421,7 @@ class Trainer:
         # its own generator per epoch: the stage gives the same encoder whether it runs at the end of a
         # training or on a model trained without it (the weights before it being the same)
         g = torch.Generator().manual_seed(self.cfg.seed + 7919 * (1 + len(self.losses["recode"])))
-        perm = torch.randperm(len(d.windows), generator=g)
-        for idx in (perm[a : a + self.cfg.batch] for a in range(0, len(perm), self.cfg.batch)):
+        for idx in self._batches(len(d.windows), g):
             s = m.code_encoder(m.masked(m.norm_window(d.windows[idx])))
             loss = torch.nn.functional.mse_loss(s, codes[d.wy[idx]])
             self.opt.zero_grad()
@@ -547,7 +547,7 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
     old card) and ``evaluation_time_s`` updated. For a model card made
     before a change of the evaluation or of the few-shot embedding.
     """
-    from style_models.lord.checkpoint import CARD, SCHEMA, load_model
+    from style_models.lord.checkpoint import CARD, load_model
     from style_models.lord.evaluate import evaluate_model
 
     out = Path(out)
@@ -565,5 +565,5 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
     kept = {k: old[k] for k in ("content_code_std", "content_noise") if k in old}
     card["evaluation"] = {**kept, **ev}
     card["evaluation_time_s"] = time.perf_counter() - t0
-    write_json(out / CARD, {**card, "schema": SCHEMA})
+    save_card(card, out)
     return card
