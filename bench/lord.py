@@ -170,8 +170,8 @@ def main() -> int:
         p0, p1 = inf["embed_k3_s_no_prior"], inf["embed_k3_s"]
         lines[-1:-1] = ["", f"A new person's code from K = 3 demonstrations (`lord:demos=...`, 300 steps, "
                         f"{inf['embed_person']}): {p1:.2f} s with the pull toward the trained codes "
-                        f"(`prior` {inf['embed_prior']:g}), {p0:.2f} s without ({p1 / p0:.2f}x; the pull adds "
-                        "one distance to each trained code a step); once per user, cached."]
+                        f"(`prior` {inf['embed_prior']:g}), {p0:.2f} s without ({p1 / p0:.2f}x; the pull "
+                        "adds one distance to each trained code a step); once per user, cached."]
     perf = ROOT / "docs" / "performance.md"
     text = perf.read_text() if perf.exists() else "# Performance\n"
     section = "\n".join(lines[1:])
