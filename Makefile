@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/arbiters.py
 	$(BIN)/python bench/batch_scaling.py
 	$(BIN)/python bench/lord.py
+	$(BIN)/python bench/fidelity.py
 
 # the shipped LORD model (docs/style-model.md): records data/lord-persons and data/lord-population when missing, merges them, then trains
 lord-model: $(STAMP)

@@ -172,16 +172,9 @@ def main() -> int:
                         f"{inf['embed_person']}): {p1:.2f} s with the pull toward the trained codes "
                         f"(`prior` {inf['embed_prior']:g}), {p0:.2f} s without ({p1 / p0:.2f}x; the pull "
                         "adds one distance to each trained code a step); once per user, cached."]
-    perf = ROOT / "docs" / "performance.md"
-    text = perf.read_text() if perf.exists() else "# Performance\n"
-    section = "\n".join(lines[1:])
-    start = text.find("\n## LORD\n")
-    if start < 0:  # append our section; other sections are never touched
-        text = text.rstrip("\n") + "\n" + "\n".join(lines)
-    else:  # replace only our own section, up to the next "## " heading
-        end = text.find("\n## ", start + 1)
-        text = text[: start + 1] + section + ("\n" + text[end + 1 :] if end >= 0 else "")
-    perf.write_text(text)
+    from doc_section import write_section
+
+    write_section("LORD", lines[2:])
     print(json.dumps(res, indent=2))
     return 0
 

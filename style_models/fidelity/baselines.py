@@ -15,8 +15,9 @@ release or a censored Gaussian mixture); only the conditioning differs:
 ``cvae``
     an encoder over windows of a demonstration (the canonical window of
     ``style_models.windows`` with the stick and the executed speeds) gives a
-    Gaussian latent (size = the style code's); the driver is conditioned on
-    a sample of it, trained with the likelihood plus ``beta`` x the KL term
+    Gaussian latent (size = the style code's; the LORD style encoder's shape
+    and width, the card's ``gen_hidden``); the driver is conditioned on a
+    sample of it, trained with the likelihood plus ``beta`` x the KL term
     and *no* person label (the Play-LMP-like alternative the paper argues
     against). Each driver sample is paired with a random window of the same
     demonstration, so the latent has to carry what stays constant over a
@@ -154,7 +155,7 @@ def _nets() -> Any:
             self.register_buffer("x_mu", torch.zeros(width))
             self.register_buffer("x_sd", torch.ones(width))
             if kind == "cvae":
-                self.encoder = Encoder(cfg["window"], cfg["hidden"], cfg["latent"])
+                self.encoder = Encoder(cfg["window"], cfg.get("enc_hidden", cfg["hidden"]), cfg["latent"])
                 self.register_buffer("w_mu", torch.zeros(ENC_FEATURES))
                 self.register_buffer("w_sd", torch.ones(ENC_FEATURES))
 
@@ -181,6 +182,7 @@ def baseline_config(lord_config: dict[str, Any], **kw: Any) -> dict[str, Any]:
         "window": int(g("window", 64)),
         "stride": int(g("stride", 2)),
         "latent": int(g("style_dim", 16)),
+        "enc_hidden": int(g("gen_hidden", 256)),
         "beta": 0.05,
     }
     cfg.update(kw)
@@ -244,7 +246,7 @@ def train_baseline(
         first = np.array([by_ep[int(e)][0] for e in s["episode"]])
         count = np.array([len(by_ep[int(e)]) for e in s["episode"]])
         first_t, count_t = torch.from_numpy(first), torch.from_numpy(count)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], fused=True)  # one kernel per step: ~10% faster here
     losses = []
     model.train()
     for epoch in range(cfg["epochs"]):

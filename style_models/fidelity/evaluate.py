@@ -30,7 +30,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -351,6 +351,66 @@ def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], s
             _log(stream, f"  trained {kind} -> {out} ({n}/{len(jobs_list)}, {took:.0f} s)")
 
 
+def _make_one(job: tuple[str, dict[str, Any]]) -> None:
+    """A worker process's share of :func:`_embed_parallel`: make the user (its code lands in the cache)."""
+    import torch
+
+    from harness.registry import make_user
+
+    torch.set_num_threads(1)
+    make_user(job[0], job[1])
+
+
+def _embed_parallel(specs: list[tuple[str, dict[str, Any]]], jobs: int) -> None:
+    """Find the few-shot persons' codes in ``jobs`` processes before the episodes need them.
+
+    Each lands in the code cache (``style_models.lord.codecache``), where
+    the recording's own check and every worker read it instead of finding it
+    again; without a cache, or with one job, there is nothing to gain.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from style_models.lord.codecache import cache_root
+
+    if jobs <= 1 or len(specs) <= 1 or cache_root() is None:
+        return
+    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=mp.get_context("spawn")) as ex:
+        list(ex.map(_make_one, specs))
+
+
+_TASKS: list[Callable[[], Any]] = []
+
+
+def _run_task(i: int) -> Any:
+    import torch
+
+    torch.set_num_threads(1)
+    return _TASKS[i]()
+
+
+def _side_by_side(tasks: list[Callable[[], Any]], jobs: int) -> list[Any]:
+    """``[t() for t in tasks]``, in up to ``jobs`` forked processes, one thread each.
+
+    The tasks close over this process's data (models, demonstrations, the
+    reference), which a forked child shares without pickling; each runs
+    single-threaded as it would here, so the numbers are the same. Where
+    the platform cannot fork, or with one job, they run here in turn.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    global _TASKS
+    if jobs <= 1 or len(tasks) <= 1 or "fork" not in mp.get_all_start_methods():
+        return [t() for t in tasks]
+    _TASKS = tasks
+    try:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("fork")) as ex:
+            return list(ex.map(_run_task, range(len(tasks))))
+    finally:
+        _TASKS = []
+
+
 def evaluate(
     models: Sequence[str | Path],
     demos_path: str | Path,
@@ -542,6 +602,7 @@ def evaluate(
     person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
 
     per_model: list[dict[str, Any]] = []
+    offline_tasks: list[Callable[[], tuple[dict[str, Any], dict[str, float]]]] = []
     gens: list[Demonstrations | None] = []
     scene_cache = Scenes(demos)
     for mi, (mdir, model, card) in enumerate(loaded):
@@ -575,6 +636,9 @@ def evaluate(
                     users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
         _log(stream, f"{tag} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} seeds")
         t0 = time.perf_counter()
+        # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
+        few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
+        _embed_parallel([(spec, params) for spec, params, _ in few], jobs)
         gen = record(users, held_out, seeds, jobs=jobs, stream=stream)
         timings[f"{tag}_in_loop_s"] = time.perf_counter() - t0
         rows = {row: _row_parts(row)[2] for _, _, row in users}
@@ -594,29 +658,34 @@ def evaluate(
                     make_user(f"lord:demos={d}", {**mp, "k": n}).code
                 ).tolist()
         mres["codes"] = codes
-        # teacher-forced on the held-out windows: one-step error and the style-swap effect
-        t0 = time.perf_counter()
-        mres["teacher_forced"] = teacher_forced(model, card, demos)
-        timings[f"{tag}_teacher_forced_s"] = time.perf_counter() - t0
-        # the pre-recorded test
-        if prefix > 0:
+        # teacher-forced on the held-out windows (one-step error, style-swap effect) and the pre-recorded
+        # test: single-threaded, so every model's run side by side once the loop is done (_side_by_side)
+
+        def offline(
+            model: Any = model, card: dict[str, Any] = card, mp: dict[str, Any] = mp,
+            bdirs: dict[str, Path] = bdirs, keep: bool = mi == 0,
+        ) -> tuple[dict[str, Any], dict[str, float]]:
+            res: dict[str, Any] = {}
+            took: dict[str, float] = {}
             t0 = time.perf_counter()
-            mres["prerecorded"] = _prerecorded(
-                mp,
-                bdirs,
-                person_dirs,
-                trained,
-                demos,
-                scene_cache,
-                ref,
-                prefix=prefix,
-                horizon=horizon,
-                per_person=per_person,
-                paper=paper,
-                keep_examples=mi == 0,
-            )
-            timings[f"{tag}_prerecorded_s"] = time.perf_counter() - t0
+            res["teacher_forced"] = teacher_forced(model, card, demos)
+            took["teacher_forced_s"] = time.perf_counter() - t0
+            if prefix > 0:
+                t0 = time.perf_counter()
+                res["prerecorded"] = _prerecorded(mp, bdirs, person_dirs, trained, demos, scene_cache, ref,
+                                                  prefix=prefix, horizon=horizon, per_person=per_person,
+                                                  paper=paper, keep_examples=keep)
+                took["prerecorded_s"] = time.perf_counter() - t0
+            return res, took
+
+        offline_tasks.append(offline)
         per_model.append(mres)
+
+    t0 = time.perf_counter()
+    for mi, (mres, (res, took)) in enumerate(zip(per_model, _side_by_side(offline_tasks, jobs), strict=True)):
+        mres.update(res)
+        timings.update({f"model{mi}_{k}": v for k, v in took.items()})
+    timings["offline_s"] = time.perf_counter() - t0
 
     summary = summarise([m["rows"] for m in per_model])
     ceiling_summary = summarise([ceiling_rows]) if ceiling_rows else {}

@@ -368,8 +368,13 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
         demos = demos.select(demos.label == label)
         key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, p.method, p.steps, p.prior)
         if key not in _CODES:
-            _CODES[key] = embed_demos(model, card, demos, k=p.k, method=p.method, steps=p.steps,
-                                       prior=p.prior)
+            from style_models.lord import codecache
+            from style_models.lord.checkpoint import WEIGHTS
+
+            settings = {"k": p.k, "method": p.method, "steps": p.steps, "prior": p.prior}
+            disk_key = codecache.code_key(Path(p.model or DEFAULT_MODEL) / WEIGHTS, key[2], **settings)
+            _CODES[key] = codecache.cached_code(
+                disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature)
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 
 import numpy as np
@@ -395,6 +396,27 @@ def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run,
         a = torch.load(d / "model.pt", weights_only=True)
         c = torch.load(tmp_path / kind / "model.pt", weights_only=True)
         assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a), kind
+
+
+def test_work_run_side_by_side_gives_the_numbers_computed_here(run, demos_dir):
+    """`--jobs 2` ran each model's teacher-forced figures in a forked process; the same numbers here."""
+    from style_models.fidelity.evaluate import _side_by_side, _to_json
+    from style_models.lord.checkpoint import load_model
+    from style_models.lord.evaluate import teacher_forced
+
+    _, fig = run
+    demos = Demonstrations.load(demos_dir)
+    assert len(fig["models"]) == 2 and fig["timings"]["offline_s"] > 0
+    for m in fig["models"]:
+        model, card = load_model(m["dir"])
+        assert _to_json(teacher_forced(model, card, demos)) == m["teacher_forced"], m["dir"]
+        assert m["prerecorded"]
+    # closures over this process's data (not picklable) come back in order, as computed in turn
+    data = {i: np.random.default_rng(i).normal(size=50) for i in range(3)}
+    tasks = [lambda i=i: (i, float(np.sort(data[i]).sum()), os.getpid()) for i in range(3)]
+    side, here = _side_by_side(tasks, 2), _side_by_side(tasks, 1)
+    assert [r[:2] for r in side] == [r[:2] for r in here]
+    assert {r[2] for r in here} == {os.getpid()} and os.getpid() not in {r[2] for r in side}
 
 
 def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a_class(demos_dir, tmp_path):

@@ -405,6 +405,48 @@ def test_few_shot_prior_pulls_the_code_toward_the_trained_codes(trained, demos_d
         make_user(f"lord:demos={demos_dir}", {"model": str(trained[0]), "label": "weaver", "prior": -1})
 
 
+def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir, tmp_path, monkeypatch):
+    """lord:demos: the code is cached by weights, demonstrations and settings; a bad file is recomputed."""
+    from style_models.demos import Demonstrations
+    from style_models.lord import codecache
+    from style_models.lord import user as U
+
+    out, model, card = trained
+    monkeypatch.setenv("SCTEST_CACHE", str(tmp_path / "cache"))
+    spec, params = f"lord:demos={demos_dir}", {"model": str(out), "label": "weaver", "k": 2, "steps": 40}
+    d = Demonstrations.load(demos_dir)
+    want = embed_demos(model, card, d.select(d.label == "weaver"), k=2, steps=40)
+    monkeypatch.setattr(U, "_CODES", {})
+    first = make_user(spec, params).code
+    files = list((tmp_path / "cache" / "lord-codes").glob("*.npy"))
+    assert len(files) == 1 and np.array_equal(first, want)
+
+    def refuse(*a, **kw):
+        raise AssertionError("embed_demos called although the code is cached")
+
+    monkeypatch.setattr(U, "_CODES", {})  # a new process: only the disk has it
+    monkeypatch.setattr(U, "embed_demos", refuse)
+    assert np.array_equal(make_user(spec, params).code, want)
+    with pytest.raises(AssertionError, match="cached"):  # another setting is another code
+        make_user(spec, {**params, "steps": 41})
+    monkeypatch.setattr(U, "_CODES", {})
+    with pytest.raises(AssertionError, match="cached"):  # a damaged file is not trusted
+        files[0].write_bytes(b"not a code")
+        make_user(spec, params)
+    monkeypatch.setattr(U, "embed_demos", embed_demos)
+    monkeypatch.setattr(U, "_CODES", {})
+    assert np.array_equal(make_user(spec, params).code, want)
+    assert np.array_equal(np.load(files[0]), want)  # ... and is replaced
+    other = tmp_path / "other.pt"  # other weights, another key
+    other.write_bytes((out / "model.pt").read_bytes() + b"\0")
+    assert codecache.code_key(other, "h", k=2) != codecache.code_key(out / "model.pt", "h", k=2)
+    monkeypatch.setenv("SCTEST_CACHE", "off")
+    monkeypatch.setattr(U, "_CODES", {})
+    files[0].unlink()
+    assert np.array_equal(make_user(spec, params).code, want)
+    assert not files[0].exists()
+
+
 def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
     from harness.cli import main
 
