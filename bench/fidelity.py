@@ -159,16 +159,16 @@ def main() -> int:
         lines.append(f"| {name} | {1e3 * sps[name]:.2f} | {ref / sps[name]:.2f}x |")
     lines += [
         "",
-        f"BC is {bc0 / bc1:.2f}x and the CVAE {cv0 / cv_now:.2f}x quicker a step than before. The whole "
-        "evaluation's figures are in docs/fidelity.md (\"Cost\").",
+        f"BC is {bc0 / bc1:.2f}x and the CVAE {cv0 / cv_now:.2f}x quicker a step than before, alone on a "
+        "core; what the whole evaluation costs is in docs/fidelity.md (\"Cost\").",
         "",
     ]
     if "few_shot_user" in res:
         f = res["few_shot_user"]
-        lines[-1:-1] = [f"A new person's `lord:demos=...` user (K = {f['k']}, {f['person']}): "
+        lines[-1:-1] = ["", f"A new person's `lord:demos=...` user (K = {f['k']}, {f['person']}): "
                         f"{f['cold_s']:.2f} s "
                         f"with the code cache empty, {f['cached_s']:.3f} s with the code cached "
-                        f"({f['cold_s'] / f['cached_s']:.0f}x); every process after the first reads it.", ""]
+                        f"({f['cold_s'] / f['cached_s']:.0f}x); every process after the first reads it."]
     from doc_section import write_section
 
     write_section("evaluate-style", lines[2:])

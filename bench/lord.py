@@ -96,7 +96,8 @@ def training(demos: str | None, quick: bool) -> dict:
     if demos is None:
         from style_models.recording import draw_scenes, generate
 
-        scenes = draw_scenes(["open_room"], 4 if quick else 8, seed=0, n_test=1, nominal=False, distance=(3.0, 6.0))
+        scenes = draw_scenes(["open_room"], 4 if quick else 8, seed=0, n_test=1, nominal=False,
+                             distance=(3.0, 6.0))
         d = generate([f"synthetic:person={p}" for p in ("steady", "weaver", "tremor")], scenes, seed=0)
         d.save(tmp / "demos")
         demos = str(tmp / "demos")
