@@ -311,21 +311,47 @@ def targets(
     return t
 
 
+class _Every:
+    """A worker's progress stream: its lines, named after the job, at most one every ``seconds``."""
+
+    def __init__(self, stream: IO[str], name: str, seconds: float = 30.0) -> None:
+        self.stream, self.name, self.seconds = stream, name, seconds
+        self.last = -math.inf
+
+    def write(self, text: str) -> int:
+        for line in text.splitlines():
+            now = time.monotonic()
+            if line.strip() and now - self.last >= self.seconds:
+                self.stream.write(f"  [{self.name}] {line.strip()}\n")
+                self.stream.flush()
+                self.last = now
+        return len(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
 def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
-    """A worker process's share of :func:`_train_parallel` (one thread, like the caller)."""
+    """A worker process's share of :func:`_train_parallel` (one thread, like the caller).
+
+    Its progress goes to standard error, a line every 30 s, named ``<kind> <model>``.
+    """
     import torch
 
     torch.set_num_threads(1)
     kind, demos_path, persons, cfg, out = job
+    model = Path(out).name if kind == "lord" else Path(out).parent.name
+    progress: Any = _Every(sys.stderr, f"{kind} {model}")
     if kind == "lord":
         from style_models.lord.config import LordConfig
         from style_models.lord.train import train
 
-        train(load_demos(demos_path), out, LordConfig.model_validate(cfg), stream=None, evaluate=False)
+        train(load_demos(demos_path), out, LordConfig.model_validate(cfg), stream=progress, evaluate=False)
         return out
     from style_models.fidelity.baselines import train_baseline
 
-    return str(train_baseline(kind, load_demos(demos_path), persons, cfg, out, stream=None))  # type: ignore[arg-type]
+    demos = load_demos(demos_path)
+    return str(train_baseline(kind, demos, persons, cfg, out, stream=progress))  # type: ignore[arg-type]
 
 
 def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int,

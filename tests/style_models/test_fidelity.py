@@ -230,6 +230,25 @@ def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels
         assert b["spectrum"]["log_distance"] > a["spectrum"]["log_distance"]
 
 
+def test_a_training_workers_progress_is_named_and_thinned(monkeypatch):
+    """The training pool's workers report a line every 30 s each, named after their job."""
+    import io
+
+    from style_models.fidelity import evaluate as E
+
+    clock = iter([0.0, 10.0, 31.0, 32.0, 70.0])
+    monkeypatch.setattr(E.time, "monotonic", lambda: next(clock))
+    sink = io.StringIO()
+    p = E._Every(sink, "cvae model1")
+    for e in range(1, 6):
+        p.write(f"  cvae epoch {e}/5  nll -1\n")
+    assert sink.getvalue().splitlines() == [
+        "  [cvae model1] cvae epoch 1/5  nll -1",
+        "  [cvae model1] cvae epoch 3/5  nll -1",
+        "  [cvae model1] cvae epoch 5/5  nll -1",
+    ]
+
+
 def test_spread_is_mean_and_std_over_models():
     row = {
         "imitates": "a",
