@@ -10,8 +10,9 @@ kept on disk under
     $SCTEST_CACHE/lord-codes/<key>.npy      (default ~/.cache/sctest, or $XDG_CACHE_HOME/sctest)
 
 where ``key`` is the SHA-256 of the weights file's bytes, the demonstrations'
-content hash, ``k``, ``method``, ``steps``, ``prior`` and
-:data:`EMBED_VERSION`. ``SCTEST_CACHE=off`` turns the cache off. A file
+content hash, ``k``, ``method``, ``steps``, ``prior``, a digest of
+``embed_demos``'s source and :data:`EMBED_VERSION` (bump it when something
+``embed_demos`` calls changes what it computes). ``SCTEST_CACHE=off`` turns the cache off. A file
 that cannot be read back as a finite code of the model's size is computed
 again and replaced; a directory that cannot be written is skipped with one
 warning (the code is then computed in every process, as without a cache).

@@ -342,6 +342,17 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     return code.detach().numpy().copy()
 
 
+def _source_digest(fn: Any) -> str:
+    import hashlib
+    import inspect
+
+    return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()[:16]
+
+
+#: Part of a cached code's key (``codecache``): an edit of ``embed_demos`` never gets an old code.
+EMBED_SOURCE = _source_digest(embed_demos)
+
+
 # --------------------------------------------------------------------------- registry factories
 
 
@@ -372,7 +383,8 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
             from style_models.lord.checkpoint import WEIGHTS
 
             settings = {"k": p.k, "method": p.method, "steps": p.steps, "prior": p.prior}
-            disk_key = codecache.code_key(Path(p.model or DEFAULT_MODEL) / WEIGHTS, key[2], **settings)
+            disk_key = codecache.code_key(Path(p.model or DEFAULT_MODEL) / WEIGHTS, key[2], **settings,
+                                          embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature)

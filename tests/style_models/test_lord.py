@@ -429,6 +429,10 @@ def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir
     assert np.array_equal(make_user(spec, params).code, want)
     with pytest.raises(AssertionError, match="cached"):  # another setting is another code
         make_user(spec, {**params, "steps": 41})
+    with monkeypatch.context() as m, pytest.raises(AssertionError, match="cached"):  # an edited embedding
+        m.setattr(U, "_CODES", {})
+        m.setattr(U, "EMBED_SOURCE", "edited")
+        make_user(spec, params)
     monkeypatch.setattr(U, "_CODES", {})
     with pytest.raises(AssertionError, match="cached"):  # a damaged file is not trusted
         files[0].write_bytes(b"not a code")
