@@ -266,9 +266,18 @@ def in_loop(specs, seeds=(0, 1), n_scenes=3):
     return list(out.values())
 
 
-def wobble(e) -> float:
-    """RMS of the executed turn rate [rad/s] of a recorded episode."""
-    return float(np.sqrt(np.mean(e.velocity[:, 1] ** 2)))
+def wobble(e, near: float = 0.3) -> float:
+    """RMS of the executed turn rate [rad/s] of a recorded episode on its way to the goal.
+
+    Up to the first step within ``near`` metres of the goal: the tiny model
+    sometimes passes the goal without stopping and turns back, and those
+    turns (up to 0.8 rad/s RMS, on an AVX2-only CPU in 3 of 6 episodes of
+    the steady person) say nothing about weaving.
+    """
+    d = np.linalg.norm(e.pose[:, :2] - np.asarray(e.goal)[:2], axis=1)
+    reached = np.flatnonzero(d < near)
+    end = int(reached[0]) if len(reached) else len(d)
+    return float(np.sqrt(np.mean(e.velocity[: max(end, 1), 1] ** 2)))
 
 
 def weaves_more(model_dir) -> tuple[bool, float, int]:
