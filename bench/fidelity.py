@@ -32,6 +32,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from doc_section import cpu  # noqa: E402
 
 
 def training_steps(card: dict, steps: int, repeats: int) -> dict:
@@ -133,6 +136,7 @@ def main() -> int:
     res = {
         "training": training_steps(card, steps, repeats),
         "cpu_count": os.cpu_count(),
+        "cpu": cpu(),
         "when": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     if Path(args.demos).exists():
@@ -148,8 +152,9 @@ def main() -> int:
         "",
         "## evaluate-style",
         "",
-        f"`python bench/fidelity.py` ({res['when']}, {res['cpu_count']} cores shared with other work; one "
-        f"thread, batch {res['training']['batch']}, fastest of {repeats} interleaved runs of {steps} steps).",
+        f"`python bench/fidelity.py` ({res['when']}, {res['cpu']}, {res['cpu_count']} cores shared "
+        f"with other work; one thread, batch {res['training']['batch']}, fastest of {repeats} interleaved "
+        f"runs of {steps} steps).",
         "",
         "| baseline training step | ms | against the first row of its kind |",
         "|---|---|---|",

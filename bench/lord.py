@@ -25,7 +25,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT / "tests" / "style_models"))
+
+from doc_section import cpu  # noqa: E402
 
 
 def _time(fn, n: int) -> float:
@@ -125,7 +128,7 @@ def main() -> int:
     args = p.parse_args()
     n = 200 if args.quick else 1000
     res = {"inference": inference(args.model, n), "training": training(args.demos, args.quick),
-           "cpu_count": os.cpu_count(), "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+           "cpu_count": os.cpu_count(), "cpu": cpu(), "when": time.strftime("%Y-%m-%d %H:%M:%S")}
     from style_models.lord.checkpoint import WEIGHTS
     from style_models.lord.user import DEFAULT_MODEL
 
@@ -140,7 +143,7 @@ def main() -> int:
         "",
         "## LORD",
         "",
-        f"`python bench/lord.py` ({res['when']}, {c} cores shared with other work; medians).",
+        f"`python bench/lord.py` ({res['when']}, {res['cpu']}, {c} cores shared with other work; medians).",
         "",
         "| per control step | 1 thread | all cores |",
         "|---|---|---|",
