@@ -558,7 +558,9 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
     if want and want != digest:
         given = demos if not isinstance(demos, Demonstrations) else "the given dataset"
         raise DataError(f"{out / CARD}: the model was trained on dataset {want[:12]}..., not on {given} "
-                        f"({digest[:12]}...): evaluate it on the dataset it was trained on")
+                        f"({digest[:12]}...): evaluate it on the dataset it was trained on (the same "
+                        "recording command on another kind of processor gives other last bits, and the "
+                        "closed loop grows them: docs/style-model.md, 'Reproducing')")
     t0 = time.perf_counter()
     ev = evaluate_model(model, card, data, out, stream=stream)
     old = card.get("evaluation") or {}

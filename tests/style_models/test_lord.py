@@ -324,6 +324,34 @@ def test_sampled_driver_reproduces_a_random_styles_command_variance(trained):
     assert cold < 0.5 * syn, (cold, syn)
 
 
+def test_a_control_step_gives_the_networks_own_bits_and_follows_new_weights(trained):
+    """The per-episode constants of a step (``LordUser._outputs_one``) change no bit of the driver's output."""
+    out, _, card = trained
+    model = load_model(out)[0]
+    user = LordUser(model, card, person_code(model, card, "weaver", "test"))
+
+    def module_path(x):
+        with torch.no_grad():
+            return model.drive(model.norm_driver(torch.from_numpy(x)), user._style).double().numpy()
+
+    def drive(steps):
+        user.reset(K.scenario(), np.random.default_rng(0))
+        for k in range(steps):
+            x = user.features(K.observation((1.0 + 0.05 * k, 4.0, 0.02 * k), PATH, step=k, velocity=(0.4, 0.1)))
+            assert np.array_equal(user.outputs(x), module_path(x)), k
+
+    drive(40)
+    # weights that change between episodes (a closed-loop round trains the driver) are picked up at reset
+    with torch.no_grad():
+        model.driver.layers[0].mod.bias.add_(0.5)
+    drive(5)
+    # and the constants matter: with the old ones the output differs
+    with torch.no_grad():
+        model.driver.layers[0].mod.bias.sub_(0.5)
+    x = user.features(K.observation((2.0, 4.0, 0.0), PATH, step=5, velocity=(0.4, 0.1)))
+    assert not np.array_equal(user.outputs(x), module_path(x))
+
+
 def test_the_user_never_emits_a_command_outside_the_limits_or_a_nan(trained):
     _, model, card = trained
     prof = K.ChairProfile()
