@@ -68,16 +68,18 @@ def driver_features(
     """
     B, H = pose.shape[:2]
     anchor = pose[:, -1]
-    xy = to_frame(pose[..., :2], anchor)
+    # every point into the last pose's frame in one call (elementwise: the same bits as one call each)
+    pts = to_frame(np.concatenate([pose[..., :2], plan[:, :, [0, -1]].reshape(B, 2 * H, 2), plan[:, -1],
+                                   preview, goal[:, None, :2]], axis=1), anchor)
+    a, b, c = H, 3 * H, 3 * H + plan.shape[2]
+    xy, ends = pts[:, :a], pts[:, a:b].reshape(B, H, 4)
     dth = pose[..., 2] - anchor[:, None, 2]
-    ends = plan[:, :, [0, -1]].reshape(B, 2 * H, 2)
-    ends = to_frame(ends, anchor).reshape(B, H, 4)
     rows = np.concatenate(
         [xy, np.cos(dth)[..., None], np.sin(dth)[..., None], velocity, joystick, ends], axis=-1
     ).reshape(B, H * ROW)
-    now_plan = to_frame(plan[:, -1], anchor).reshape(B, 20)
-    now_prev = to_frame(preview, anchor).reshape(B, 16)
-    g = to_frame(goal[:, None, :2], anchor)[:, 0]
+    now_plan = pts[:, b:c].reshape(B, 20)
+    now_prev = pts[:, c : c + preview.shape[1]].reshape(B, 16)
+    g = pts[:, -1]
     dist = np.hypot(g[:, 0], g[:, 1])
     bearing = np.arctan2(g[:, 1], g[:, 0])
     gh = goal[:, 2] - anchor[:, 2]
