@@ -69,6 +69,27 @@ def lateral_rms(r) -> float:
 # --------------------------------------------------------------------------- features
 
 
+def test_driver_features_put_each_part_in_the_last_poses_frame_bit_for_bit():
+    """The one-call transform of driver_features gives the bits of one ``to_frame`` per part."""
+    from style_models.windows import to_frame
+
+    rng = np.random.default_rng(3)
+    B, H = 5, 7
+    pose, vel, joy = rng.normal(size=(B, H, 3)) * 4, rng.normal(size=(B, H, 2)), rng.uniform(-1, 1, (B, H, 2))
+    plan, preview, goal = rng.normal(size=(B, H, 10, 2)) * 4, rng.normal(size=(B, 8, 2)) * 4, rng.normal(size=(B, 3))
+    x = F.driver_features(pose, vel, joy, plan, preview, goal)
+    a = pose[:, -1]
+    rows = x[:, : H * F.ROW].reshape(B, H, F.ROW)
+    assert np.array_equal(rows[..., :2], to_frame(pose[..., :2], a).astype(np.float32))
+    ends = to_frame(plan[:, :, [0, -1]].reshape(B, 2 * H, 2), a).reshape(B, H, 4)
+    assert np.array_equal(rows[..., -4:], ends.astype(np.float32))
+    now = x[:, H * F.ROW :]
+    assert np.array_equal(now[:, :20], to_frame(plan[:, -1], a).reshape(B, 20).astype(np.float32))
+    assert np.array_equal(now[:, 20:36], to_frame(preview, a).reshape(B, 16).astype(np.float32))
+    g = to_frame(goal[:, None, :2], a)[:, 0]
+    assert np.array_equal(now[:, 36], np.minimum(np.hypot(g[:, 0], g[:, 1]), 5.0).astype(np.float32))
+
+
 def test_paper_window_matches_the_dataset_windows(demos_dir):
     from style_models.demos import Demonstrations
 
