@@ -76,7 +76,8 @@ def test_driver_features_put_each_part_in_the_last_poses_frame_bit_for_bit():
     rng = np.random.default_rng(3)
     B, H = 5, 7
     pose, vel, joy = rng.normal(size=(B, H, 3)) * 4, rng.normal(size=(B, H, 2)), rng.uniform(-1, 1, (B, H, 2))
-    plan, preview, goal = rng.normal(size=(B, H, 10, 2)) * 4, rng.normal(size=(B, 8, 2)) * 4, rng.normal(size=(B, 3))
+    plan, preview = rng.normal(size=(B, H, 10, 2)) * 4, rng.normal(size=(B, 8, 2)) * 4
+    goal = rng.normal(size=(B, 3))
     x = F.driver_features(pose, vel, joy, plan, preview, goal)
     a = pose[:, -1]
     rows = x[:, : H * F.ROW].reshape(B, H, F.ROW)
@@ -346,7 +347,7 @@ def test_sampled_driver_reproduces_a_random_styles_command_variance(trained):
 
 
 def test_a_control_step_gives_the_networks_own_bits_and_follows_new_weights(trained):
-    """The per-episode constants of a step (``LordUser._outputs_one``) change no bit of the driver's output."""
+    """A step's per-episode constants (``LordUser._outputs_one``) change no bit of the driver's output."""
     out, _, card = trained
     model = load_model(out)[0]
     user = LordUser(model, card, person_code(model, card, "weaver", "test"))
