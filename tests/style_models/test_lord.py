@@ -359,7 +359,8 @@ def test_a_control_step_gives_the_networks_own_bits_and_follows_new_weights(trai
     def drive(steps):
         user.reset(K.scenario(), np.random.default_rng(0))
         for k in range(steps):
-            x = user.features(K.observation((1.0 + 0.05 * k, 4.0, 0.02 * k), PATH, step=k, velocity=(0.4, 0.1)))
+            o = K.observation((1.0 + 0.05 * k, 4.0, 0.02 * k), PATH, step=k, velocity=(0.4, 0.1))
+            x = user.features(o)
             assert np.array_equal(user.outputs(x), module_path(x)), k
 
     drive(40)
