@@ -21,23 +21,20 @@ def write_section(heading: str, lines: list[str], path: Path = PERF) -> None:
 
 
 def cpu() -> str:
-    """The processor a figure was measured on, e.g. ``"AMD EPYC, AVX2"``: one step differs 2.5x between them.
+    """The processor a figure was measured on, e.g. ``"AMD EPYC, AVX2"``: one step differs 1.6x between them.
 
-    (A BC training step took 6.75 ms on the machine of 2026-12-13 and 16.9 ms
-    on an AMD EPYC with AVX2 only on 2026-12-17.)
+    (A BC training step, ``bench/fidelity.py``: 6.75 ms on the machine of
+    2026-12-13, 10.6 ms on an AMD EPYC with AVX2 only on 2026-12-17.)
     """
     import platform
 
-    name, flags = platform.processor() or platform.machine(), set()
+    info: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             key, _, value = line.partition(":")
-            if key.strip() == "model name" and name in ("", platform.machine(), platform.processor()):
-                name = value.strip()
-            elif key.strip() == "flags":
-                flags = set(value.split())
-                break
+            info.setdefault(key.strip(), value.strip())  # the first processor's lines
     except OSError:
         pass
+    name, flags = info.get("model name") or platform.machine(), set(info.get("flags", "").split())
     isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else ""
     return ", ".join(p for p in (name, isa) if p)

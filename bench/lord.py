@@ -68,11 +68,11 @@ def inference(model_dir: str | None, n: int) -> dict:
         x = user.features(obs[0])
         out[f"driver_batch1_ms_threads{threads}"] = 1e3 * _time(lambda u=user, x=x: u.outputs(x), n)
 
-        def modules(u=user, x=x):  # the driver's modules called as before the per-episode constants
+        def every_call(u=user, x=x):  # the code's constants (Driver.constants) made again at every call
             with torch.no_grad():
                 return model.drive(model.norm_driver(torch.from_numpy(x)), u._style).double().numpy()
 
-        out[f"driver_modules_batch1_ms_threads{threads}"] = 1e3 * _time(modules, n)
+        out[f"driver_every_call_batch1_ms_threads{threads}"] = 1e3 * _time(every_call, n)
         xb = np.repeat(x, 64, axis=0)
         t = _time(lambda u=user, xb=xb: u.outputs(xb), max(20, n // 10))
         out[f"driver_batch64_ms_per_step_threads{threads}"] = 1e3 * t / 64
@@ -157,16 +157,16 @@ def main() -> int:
         f"{inf[f'act_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 1 | {inf['driver_batch1_ms_threads1']:.3f} ms | "
         f"{inf[f'driver_batch1_ms_threads{c}']:.3f} ms |",
-        f"| driver network, batch 1, its modules called as before (the baseline of the row above) | "
-        f"{inf['driver_modules_batch1_ms_threads1']:.3f} ms | "
-        f"{inf[f'driver_modules_batch1_ms_threads{c}']:.3f} ms |",
+        f"| driver network, batch 1, the code's constants made at every call (baseline of the row above) | "
+        f"{inf['driver_every_call_batch1_ms_threads1']:.3f} ms | "
+        f"{inf[f'driver_every_call_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 64, per step | {inf['driver_batch64_ms_per_step_threads1']:.4f} ms | "
         f"{inf[f'driver_batch64_ms_per_step_threads{c}']:.4f} ms |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
         "",
         f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 "
-        f"{inf['driver_modules_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker with "
-        "the per-episode constants than through its modules (the same bits, tested); target 0.5 ms per "
+        f"{inf['driver_every_call_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker with "
+        "the code's constants made once per episode (the same bits, tested); target 0.5 ms per "
         f"step at batch 1 on one thread. Checkpoint {res['checkpoint_mb']:.1f} MB (target 20 MB).",
         "",
         "Training, seconds per epoch on one thread ("

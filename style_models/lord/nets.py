@@ -13,6 +13,9 @@ from style_models.lord import head as H
 from style_models.lord.config import LordConfig
 from style_models.lord.features import WINDOW_FEATURES, driver_width
 
+#: What the driver's output takes from the style codes alone (``Driver.constants``).
+Consts = tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]
+
 
 class Modulated(nn.Module):
     """A linear layer, normalised without affine, then scaled and shifted by the style (AdaIN-like)."""
@@ -25,10 +28,21 @@ class Modulated(nn.Module):
         nn.init.zeros_(self.mod.weight)
         nn.init.zeros_(self.mod.bias)
 
+    def modulation(self, style: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(1 + gamma(s), beta(s))``: what the layer takes from the style."""
+        gamma, beta = self.mod(style).chunk(2, dim=-1)
+        return 1.0 + gamma, beta
+
+    def apply(self, h: torch.Tensor, scale: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+        """``act(norm(W h) * scale + beta)``, the submodules called through their functions (no hooks)."""
+        F = torch.nn.functional
+        n = F.layer_norm(F.linear(h, self.lin.weight, self.lin.bias), self.norm.normalized_shape, None, None,
+                         self.norm.eps)
+        return F.silu(n * scale + beta)
+
     def forward(self, h: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """``act(norm(W h) * (1 + gamma(s)) + beta(s))``."""
-        gamma, beta = self.mod(style).chunk(2, dim=-1)
-        return torch.nn.functional.silu(self.norm(self.lin(h)) * (1.0 + gamma) + beta)
+        return self.apply(h, *self.modulation(style))
 
 
 class Generator(nn.Module):
@@ -84,12 +98,26 @@ class Driver(nn.Module):
         self.nc = H.width(cfg.components)
         self.head = nn.Linear(h, 2 * self.nc)
 
+    def constants(self, style: torch.Tensor) -> Consts:
+        """What the output takes from the style codes alone: the codes and each layer's modulation.
+
+        A user whose code stays fixed computes them once per episode
+        (``LordUser``): a control step is mostly per-call overhead at batch 1.
+        """
+        return style, [layer.modulation(style) for layer in self.layers]
+
+    def run(self, x: torch.Tensor, consts: Consts) -> torch.Tensor:
+        """(B, width) inputs and :meth:`constants` of (B or 1, style_dim) codes -> (B, 2, 2 + 3 M)."""
+        F = torch.nn.functional
+        style, mods = consts
+        h = F.silu(F.linear(torch.cat([x, style], dim=-1), self.inp.weight, self.inp.bias))
+        for layer, (scale, beta) in zip(self.layers, mods, strict=True):
+            h = h + layer.apply(h, scale, beta)
+        return F.linear(h, self.head.weight, self.head.bias).view(-1, 2, self.nc)
+
     def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
-        h = torch.nn.functional.silu(self.inp(torch.cat([x, style], dim=-1)))
-        for layer in self.layers:
-            h = h + layer(h, style)
-        return self.head(h).view(-1, 2, self.nc)
+        return self.run(x, self.constants(style))
 
 
 class LordModel(nn.Module):
@@ -144,6 +172,10 @@ class LordModel(nn.Module):
     def drive(self, xn: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread."""
         return self.driver(xn, style / self.style_sd)
+
+    def drive_constants(self, style: torch.Tensor) -> Consts:
+        """``Driver.constants`` of codes (B or 1, style_dim) for ``driver.run``: the bits of :meth:`drive`."""
+        return self.driver.constants(style / self.style_sd)
 
     def norm_driver(self, x: torch.Tensor) -> torch.Tensor:
         """Standardise driver inputs (B, width)."""

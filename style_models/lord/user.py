@@ -155,7 +155,7 @@ class LordUser:
         self.label = label
         self.temperature = float(temperature)
         self._style = torch.from_numpy(self.code)[None]
-        self._consts: tuple[Any, list[tuple[Any, ...]]] | None = None
+        self._consts: Any = None  # Driver.constants of the code, made at the first step of an episode
         self.faults: list[tuple[int, str]] = []
         self.rng = np.random.default_rng(0)
         self._hist = _History(self.cfg.history)
@@ -184,41 +184,14 @@ class LordUser:
         import torch
 
         with torch.no_grad():
-            if style is None and len(x) == 1:
-                return self._outputs_one(torch.from_numpy(x)).double().numpy()
+            if style is None and len(x) == 1:  # a control step: the code's constants once per episode
+                if self._consts is None:
+                    self._consts = self.model.drive_constants(self._style)
+                xn = self.model.norm_driver(torch.from_numpy(x))
+                return self.model.driver.run(xn, self._consts).double().numpy()
             s = self._style if style is None else style
             xt = torch.from_numpy(x)
             return self.model.drive(self.model.norm_driver(xt), s.expand(len(x), -1)).double().numpy()
-
-    def _outputs_one(self, xt: Any) -> Any:
-        """``model.drive`` for one input with this user's code, bitwise, from per-episode constants.
-
-        A control step's cost is mostly fixed per-call overhead (one 256-wide
-        linear layer at batch 1 takes 12-36 us), so what depends on the code
-        alone (the scaled code and every modulated layer's ``1 + gamma`` and
-        ``beta``) is computed once per episode, and the modules are called
-        through their functions: the same operations on the same shapes as
-        :class:`style_models.lord.nets.Driver`, hence the same bits
-        (``tests/style_models/test_lord.py``).
-        """
-        import torch
-        from torch.nn import functional as tf
-
-        m = self.model
-        if self._consts is None:
-            s = self._style.expand(1, -1) / m.style_sd
-            layers = []
-            for layer in m.driver.layers:
-                gamma, beta = layer.mod(s).chunk(2, dim=-1)
-                layers.append((layer.lin.weight, layer.lin.bias, layer.norm.normalized_shape, layer.norm.eps,
-                               1.0 + gamma, beta))
-            self._consts = (s, layers)
-        s, layers = self._consts
-        d = m.driver
-        h = tf.silu(tf.linear(torch.cat([(xt - m.drv_mu) / m.drv_sd, s], dim=-1), d.inp.weight, d.inp.bias))
-        for w, b, shape, eps, scale, beta in layers:
-            h = h + tf.silu(tf.layer_norm(tf.linear(h, w, b), shape, None, None, eps) * scale + beta)
-        return tf.linear(h, d.head.weight, d.head.bias).view(-1, 2, d.nc)
 
     def act(self, obs: Observation) -> Command:
         """Sample this step's deflection and return the command (``info``: ``jx, jy``)."""

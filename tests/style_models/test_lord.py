@@ -348,7 +348,7 @@ def test_sampled_driver_reproduces_a_random_styles_command_variance(trained):
 
 
 def test_a_control_step_gives_the_networks_own_bits_and_follows_new_weights(trained):
-    """A step's per-episode constants (``LordUser._outputs_one``) change no bit of the driver's output."""
+    """A step's per-episode constants (``Driver.constants``, in ``LordUser``) change no bit of its output."""
     out, _, card = trained
     model = load_model(out)[0]
     user = LordUser(model, card, person_code(model, card, "weaver", "test"))
