@@ -274,6 +274,9 @@ def targets(
     t["in_loop_recall_0.9_every_trained_person"] = bool(lord) and all(
         summary[r]["recall_trajectory"]["mean"] >= 0.9 for r in lord
     )
+    t["in_loop_recall_0.9_every_trained_person_among_trained"] = bool(lord) and all(
+        summary[r]["recall_trajectory_trained"]["mean"] >= 0.9 for r in lord
+    )
     t["in_loop_diagonal_dominance_every_trained_person"] = bool(lord) and all(
         all(d is True for d in summary[r]["dominant"]) for r in lord
     )
@@ -600,7 +603,7 @@ def evaluate(
     keep &= ~np.isin(synthetic.label, population)
     synthetic = synthetic.select(keep)
     t0 = time.perf_counter()
-    ref = FG.Reference(synthetic, length=window)
+    ref = FG.Reference(synthetic, length=window, among=trained)
     timings["reference_s"] = time.perf_counter() - t0
     unseen = [p for p in ref.persons if p not in trained and (wanted is None or p in wanted)]
     specs = {u["label"]: (u["spec"], u.get("params", {})) for u in demos.info.get("users", [])}

@@ -16,6 +16,12 @@ classifier
     stream; per row the *recall* (share of its windows given the imitated
     person's label) and its confusion row (how many windows went to each
     person). Ceiling: the synthetic persons' own held-out windows.
+    With ``among`` (the trained persons), a second classifier per stream
+    whose classes are those persons alone (``classifier_<kind>_trained``):
+    is a trained person's user taken for itself among the persons the model
+    learnt? The first one also has the unseen persons as classes, three
+    weavers among them, which no synthetic weaver's own recordings tell
+    apart reliably (its ceiling there is well below 0.9).
 distance
     Each episode is summarised by the mean of its windows' standardised
     trajectory features; the distance of a row to a synthetic person is the
@@ -53,7 +59,7 @@ outcomes
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -157,10 +163,13 @@ class Reference:
         length: window length [frames].
         stride: window stride.
         seed: the classifiers' seed.
+        among: the trained persons, for the classifier whose classes are them alone (none without it,
+            or when fewer than two of them, or all the persons, have recordings).
     """
 
     def __init__(
-        self, synthetic: Demonstrations, *, length: int = 64, stride: int = 2, seed: int = 0
+        self, synthetic: Demonstrations, *, length: int = 64, stride: int = 2, seed: int = 0,
+        among: Sequence[str] | None = None,
     ) -> None:
         from style_models.separability import MLP
 
@@ -190,6 +199,14 @@ class Reference:
         for kind in ("trajectory", "command"):
             x = _features(tr, kind)
             self.classifiers[kind] = MLP(seed=seed).fit(x, tr.y, len(self.persons))
+        self.among = [p for p in self.persons if among is not None and p in among]
+        if not 2 <= len(self.among) < len(self.persons):
+            self.among = []
+        self.among_classifiers: dict[str, Any] = {}
+        if self.among:
+            tra = _windows(synthetic, length, stride, "train", self.among)
+            for kind in ("trajectory", "command"):
+                self.among_classifiers[kind] = MLP(seed=seed).fit(_features(tra, kind), tra.y, len(self.among))
         # distance matrix: standardisation and within-person covariance from the train episodes,
         # each person's held-out episodes as its centroid
         xtr = _features(tr, "trajectory")
@@ -276,6 +293,16 @@ def _two_sample(
     return float(np.mean(accs)) if accs else math.nan
 
 
+def _recall(pred: np.ndarray, classes: list[str], i_want: int) -> dict[str, Any]:
+    """Recall of class ``i_want`` (-1: none), the confusion row and the majority of predictions ``pred``."""
+    counts = np.bincount(pred, minlength=len(classes)) if len(pred) else np.zeros(len(classes), int)
+    return {
+        "recall": float(counts[i_want] / counts.sum()) if counts.sum() and i_want >= 0 else math.nan,
+        "confusion": {p: int(c) for p, c in zip(classes, counts, strict=True)},
+        "majority": classes[int(np.argmax(counts))] if counts.sum() else None,
+    }
+
+
 def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) -> dict[str, dict[str, Any]]:
     """Every figure for each row of ``gen`` (label = row name); ``rows``: row -> the person it imitates."""
     persons = ref.persons
@@ -283,6 +310,7 @@ def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) ->
     w = _windows(gen, ref.length, ref.stride)
     feats = {k: _features(w, k) for k in ("trajectory", "command")}
     preds = {k: (ref.classifiers[k].predict(feats[k]) if len(w) else np.zeros(0, int)) for k in feats}
+    among = {k: (c.predict(feats[k]) if len(w) else np.zeros(0, int)) for k, c in ref.among_classifiers.items()}
     wlab = gen.label[w.episode] if len(w) else np.zeros(0, str)
     for row, want in rows.items():
         m_ep = gen.label == row
@@ -294,16 +322,11 @@ def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) ->
         r["windows"] = int(m.sum())
         i_want = persons.index(want) if want in persons else -1
         for kind in ("trajectory", "command"):
-            counts = (
-                np.bincount(preds[kind][m], minlength=len(persons))
-                if m.any()
-                else np.zeros(len(persons), int)
-            )
-            r[f"classifier_{kind}"] = {
-                "recall": float(counts[i_want] / counts.sum()) if counts.sum() and i_want >= 0 else math.nan,
-                "confusion": {p: int(c) for p, c in zip(persons, counts, strict=True)},
-                "majority": persons[int(np.argmax(counts))] if counts.sum() else None,
-            }
+            r[f"classifier_{kind}"] = _recall(preds[kind][m], persons, i_want)
+            if kind in among:
+                r[f"classifier_{kind}_trained"] = _recall(
+                    among[kind][m], ref.among, ref.among.index(want) if want in ref.among else -1
+                )
         if m.any():
             z = ref.standardise(feats["trajectory"][m])
             eps = w.episode[m]
@@ -359,6 +382,15 @@ def ceiling_figures(ref: Reference) -> dict[str, Any]:
             "recall": {p: float(cm[i, i] / max(1, cm[i].sum())) for i, p in enumerate(ref.persons)},
             "confusion": cm.tolist(),
         }
+    if ref.among:
+        tea = _windows(ref.demos, ref.length, ref.stride, "test", ref.among)
+        for kind, clf in ref.among_classifiers.items():
+            pred = clf.predict(_features(tea, kind))
+            out[f"{kind}_trained"] = {
+                "recall": {p: float(np.mean(pred[tea.y == i] == i)) if np.any(tea.y == i) else math.nan
+                           for i, p in enumerate(ref.among)},
+                "classes": list(ref.among),
+            }
     out["outcomes"] = {
         p: outcomes(ref.demos.select((ref.demos.label == p) & (ref.demos.split == "test")))
         for p in ref.persons
@@ -371,6 +403,8 @@ def ceiling_figures(ref: Reference) -> dict[str, Any]:
 SCALARS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("recall_trajectory", ("classifier_trajectory", "recall"), "higher"),
     ("recall_command", ("classifier_command", "recall"), "higher"),
+    ("recall_trajectory_trained", ("classifier_trajectory_trained", "recall"), "higher"),
+    ("recall_command_trained", ("classifier_command_trained", "recall"), "higher"),
     ("d_own", ("distance", "own"), "lower"),
     ("dominance_margin", ("distance", "margin"), "higher"),
     ("two_sample_acc", ("two_sample",), "closer to 0.5"),

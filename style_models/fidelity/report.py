@@ -30,6 +30,7 @@ def _yn(d: dict[str, Any], key: str) -> str:
 COLUMNS = (
     "recall_trajectory",
     "recall_command",
+    "recall_trajectory_trained",
     "d_own",
     "dominance_margin",
     "two_sample_acc",
@@ -43,6 +44,7 @@ COLUMNS = (
 HEAD = (
     "classifier recall, trajectory",
     "classifier recall, command",
+    "recall among the trained persons, trajectory",
     "d' own",
     "dominance margin",
     "two-sample acc.",
@@ -98,7 +100,9 @@ def markdown(fig: dict[str, Any]) -> str:
         "row is nearer its own person than every other for every seed (diagonal dominance), and the "
         "margin is nearest-other / own (> 1 when dominant); a two-sample accuracy near 0.5 means the "
         "row cannot be told from the person's own "
-        "held-out recordings. See docs/fidelity.md.",
+        "held-out recordings. Recall among the trained persons: the same classifier with the trained "
+        "persons alone as its classes (the unseen persons, three weavers among them, left out). "
+        "See docs/fidelity.md.",
         "",
     ]
     trained = [r for r in s if ":" in r and "@k" not in r]
@@ -182,7 +186,14 @@ def markdown(fig: dict[str, Any]) -> str:
         + ", ".join(f"{p} {_f(v)}" for p, v in cl["trajectory"]["recall"].items())
         + "; command "
         + ", ".join(f"{p} {_f(v)}" for p, v in cl["command"]["recall"].items())
-        + ".",
+        + "."
+        + (
+            "; among the trained persons alone, trajectory "
+            + ", ".join(f"{p} {_f(v)}" for p, v in cl["trajectory_trained"]["recall"].items())
+            + "."
+            if "trajectory_trained" in cl
+            else ""
+        ),
         "",
     ]
     pre = fig.get("prerecorded") or {}

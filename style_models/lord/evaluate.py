@@ -167,12 +167,15 @@ def turn_rate_peak(demos: Demonstrations, band: tuple[float, float] = (0.05, 1.0
 
 
 def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
-            labels: Sequence[str] | None = None) -> dict[str, Any]:
+            labels: Sequence[str] | None = None, trained: Sequence[str] | None = None) -> dict[str, Any]:
     """Figures (a)-(d) of the module docstring for the LORD users' recordings in ``lord``.
 
     ``labels``: the synthetic persons compared against (default: every label
     of ``synthetic``). The distance rows reach the others too (``to_others``,
-    ``nearest_any``), with the same covariance.
+    ``nearest_any``), with the same covariance. ``trained``: the trained
+    persons; (a) again with a classifier whose classes are them alone
+    (``classifier_trained``, ``classifier_trained_ceiling``), for the users
+    that imitate one of them.
     """
     from style_models.separability import Softmax, window_features
 
@@ -203,6 +206,23 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
             "predicted": max(hist, key=hist.get) if m.any() else None,
             "windows": int(m.sum()),
         }
+    among = [x for x in labels if trained is not None and x in trained]
+    classifier_trained: dict[str, Any] = {}
+    ceiling_trained: dict[str, float] = {}
+    if 2 <= len(among) < len(labels):
+        tra = synthetic.windows(length, 2, form="paper", pad=0, split="train", labels=among)
+        tea = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=among)
+        clf_t = Softmax().fit(window_features(tra, np.arange(len(tra)), "trajectory"), tra.y, len(among))
+        pa = clf_t.predict(window_features(tea, np.arange(len(tea)), "trajectory"))
+        ceiling_trained = {lab: float(np.mean(pa[tea.y == i] == i)) if np.any(tea.y == i) else math.nan
+                           for i, lab in enumerate(among)}
+        lpa = clf_t.predict(lx) if len(lx) else np.zeros(0, int)
+        for u in users:
+            m = lab_of_ep[lw.episode] == u
+            if target[u] in among and m.any():
+                hist = np.bincount(lpa[m], minlength=len(among))
+                classifier_trained[u] = {"recall": float(hist[among.index(target[u])] / hist.sum()),
+                                         "predicted": among[int(np.argmax(hist))]}
     # (b) distances in pooled within-person SDs, features standardised on the synthetic train windows
     mu, sd = xtr.mean(0), xtr.std(0) + 1e-9
     sw = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=labels)
@@ -251,6 +271,7 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
                       "rate": float(np.mean(lord.end_reason[free & (lord.label == u)] == "goal"))
                       if np.any(free & (lord.label == u)) else math.nan} for u in users}
     return {"classifier_ceiling": ceiling, "classifier": classifier, "distance": distance,
+            "classifier_trained": classifier_trained, "classifier_trained_ceiling": ceiling_trained,
             "spectral_peak": spectral, "reach_and_stop": reach, "reach_and_stop_synthetic": reach_syn,
             "reach_and_stop_obstacle_free": reach_free, "window": length}
 
@@ -311,7 +332,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     if lord is not None:
         lord.save(out / "in_loop")
         # the population is training data: every other person of the dataset is compared with
-        ev["in_loop"] = compare(demos, lord, labels=[x for x in demos.labels if x not in cfg.population])
+        ev["in_loop"] = compare(demos, lord, labels=[x for x in demos.labels if x not in cfg.population],
+                                trained=driven)
         ev["in_loop"]["scenes"] = [s.id for s in scenes]
         ev["in_loop"]["seeds"] = cfg.eval_seeds
     return ev
@@ -343,11 +365,13 @@ def format_figures(card: dict[str, Any]) -> str:
     il = ev.get("in_loop")
     if isinstance(il, dict):
         anyc = any("nearest_any" in d for d in il["distance"].values())
+        ct, cct = il.get("classifier_trained") or {}, il.get("classifier_trained_ceiling") or {}
         lines += ["", f"In the loop: {len(il['scenes'])} held-out scenes x {il['seeds']} seeds.", "",
                   "| LORD user | imitates | classifier recall (ceiling) | classifier majority | nearest synthetic "
                   "(d') | own (d') | reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |"
-                  + (" nearest, population included (d') |" if anyc else ""),
-                  "|---|---|---|---|---|---|---|---|" + ("---|" if anyc else "")]
+                  + (" nearest, population included (d') |" if anyc else "")
+                  + (" recall among the trained persons (ceiling) |" if ct else ""),
+                  "|---|---|---|---|---|---|---|---|" + ("---|" if anyc else "") + ("---|" if ct else "")]
         for u, c in il["classifier"].items():
             d = il["distance"].get(u, {})
             want = c["imitates"]
@@ -361,6 +385,8 @@ def format_figures(card: dict[str, Any]) -> str:
                 na = d.get("nearest_any")
                 both = {**d.get("to", {}), **d.get("to_others", {})}
                 line += f" {na} ({both.get(na, math.nan):.1f}) |"
+            if ct:
+                line += (f" {ct[u]['recall']:.2f} ({cct.get(want, math.nan):.2f}) |" if u in ct else " - |")
             lines.append(line)
         sp = il.get("spectral_peak", {})
         if sp:

@@ -178,7 +178,17 @@ def test_every_figure_is_computed_and_finite(run):
     for row in want:
         for name, _, _ in FG.SCALARS:
             s = fig["summary"][row][name]
+            if name.endswith("_trained") and fig["summary"][row]["imitates"] not in TRAINED:
+                assert s["n"] == 0, (row, name)  # an unseen person is no class of the trained-only classifier
+                continue
             assert s["n"] == 2 and _finite(s["mean"]) and _finite(s["std"]), (row, name)
+    # the classifier among the trained persons alone: its classes, its ceiling and a row's confusion
+    cl = fig["ceiling"]["classifier_on_dataset_held_out"]
+    assert cl["trajectory_trained"]["classes"] == TRAINED
+    assert all(_finite(v) for v in cl["trajectory_trained"]["recall"].values())
+    r = fig["models"][0]["rows"]["lord@k3:tremor"]["classifier_trajectory_trained"]
+    assert set(r["confusion"]) == set(TRAINED) and sum(r["confusion"].values()) == fig["models"][0]["rows"][
+        "lord@k3:tremor"]["windows"]
     # the ceiling: the synthetic persons at other seeds, through the same figures
     assert set(fig["ceiling"]["summary"]) == {f"synthetic:{p}" for p in ("steady", "weaver", "tremor", "w2")}
     for row, r in fig["ceiling"]["rows"].items():
@@ -202,7 +212,7 @@ def reference(demos_dir, run):
     """The synthetic reference as the evaluation built it: train scenes and the evaluated held-out scene."""
     d = Demonstrations.load(demos_dir)
     keep = (d.split == "train") | np.isin(d.scene, run[1]["held_out_scenes"])
-    return FG.Reference(d.select(keep), length=WINDOW)
+    return FG.Reference(d.select(keep), length=WINDOW, among=TRAINED)
 
 
 def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels(run, reference):
@@ -214,6 +224,7 @@ def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels
         r = right[row]
         assert r["classifier_trajectory"]["recall"] >= 0.8, (row, r["classifier_trajectory"])
         assert r["classifier_command"]["recall"] >= 0.8, (row, r["classifier_command"])
+        assert r["classifier_trajectory_trained"]["recall"] >= 0.8, (row, r["classifier_trajectory_trained"])
         assert r["distance"]["dominant"] is True and r["distance"]["margin"] > 1.5, (row, r["distance"])
     # one person's trajectories fed as the other's: every score gets worse
     swapped = FG.row_figures(reference, ceiling, {"synthetic:steady": "weaver", "synthetic:weaver": "steady"})
@@ -221,6 +232,7 @@ def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels
         a, b = right[row], swapped[row]
         assert b["classifier_trajectory"]["recall"] <= 0.2, (row, b["classifier_trajectory"])
         assert b["classifier_command"]["recall"] <= 0.2, (row, b["classifier_command"])
+        assert b["classifier_trajectory_trained"]["recall"] <= 0.2, (row, b["classifier_trajectory_trained"])
         assert b["distance"]["dominant"] is False and b["distance"]["own"] > 2 * a["distance"]["own"]
         assert b["two_sample"] >= 0.75 and b["two_sample"] > a["two_sample"] + 0.2, (
             row,

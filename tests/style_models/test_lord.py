@@ -563,9 +563,15 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
     syn = Demonstrations.load(demos_dir)
     held = syn.select(syn.split == "test")
     assert set(obstacle_free_scenes(syn)) == set(syn.scene)  # open_room only
-    same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32)
+    same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32, trained=["steady", "weaver"])
     swapped = {"steady": "lord:weaver", "weaver": "lord:steady", "tremor": "lord:tremor"}
-    swap = compare(syn, _relabel(held, swapped), length=32)
+    swap = compare(syn, _relabel(held, swapped), length=32, trained=["steady", "weaver"])
+    # the classifier among the trained persons alone: tremor imitates none of them, so has no row there
+    assert set(same["classifier_trained"]) == {"lord:steady", "lord:weaver"}
+    assert set(same["classifier_trained_ceiling"]) == {"steady", "weaver"}
+    for u in ("lord:steady", "lord:weaver"):
+        assert same["classifier_trained"][u]["recall"] > 0.8, same["classifier_trained"]
+        assert swap["classifier_trained"][u]["recall"] < 0.2, swap["classifier_trained"]
     for p in PERSONS:
         d = same["distance"][f"lord:{p}"]
         assert d["nearest"] == p, d
