@@ -206,7 +206,8 @@ class Reference:
         if self.among:
             tra = _windows(synthetic, length, stride, "train", self.among)
             for kind in ("trajectory", "command"):
-                self.among_classifiers[kind] = MLP(seed=seed).fit(_features(tra, kind), tra.y, len(self.among))
+                x = _features(tra, kind)
+                self.among_classifiers[kind] = MLP(seed=seed).fit(x, tra.y, len(self.among))
         # distance matrix: standardisation and within-person covariance from the train episodes,
         # each person's held-out episodes as its centroid
         xtr = _features(tr, "trajectory")
@@ -310,7 +311,9 @@ def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) ->
     w = _windows(gen, ref.length, ref.stride)
     feats = {k: _features(w, k) for k in ("trajectory", "command")}
     preds = {k: (ref.classifiers[k].predict(feats[k]) if len(w) else np.zeros(0, int)) for k in feats}
-    among = {k: (c.predict(feats[k]) if len(w) else np.zeros(0, int)) for k, c in ref.among_classifiers.items()}
+    among = {
+        k: (c.predict(feats[k]) if len(w) else np.zeros(0, int)) for k, c in ref.among_classifiers.items()
+    }
     wlab = gen.label[w.episode] if len(w) else np.zeros(0, str)
     for row, want in rows.items():
         m_ep = gen.label == row

@@ -563,9 +563,10 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
     syn = Demonstrations.load(demos_dir)
     held = syn.select(syn.split == "test")
     assert set(obstacle_free_scenes(syn)) == set(syn.scene)  # open_room only
-    same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32, trained=["steady", "weaver"])
+    trained = ["steady", "weaver"]
+    same = compare(syn, _relabel(held, {p: f"lord:{p}" for p in PERSONS}), length=32, trained=trained)
     swapped = {"steady": "lord:weaver", "weaver": "lord:steady", "tremor": "lord:tremor"}
-    swap = compare(syn, _relabel(held, swapped), length=32, trained=["steady", "weaver"])
+    swap = compare(syn, _relabel(held, swapped), length=32, trained=trained)
     # the classifier among the trained persons alone: tremor imitates none of them, so has no row there
     assert set(same["classifier_trained"]) == {"lord:steady", "lord:weaver"}
     assert set(same["classifier_trained_ceiling"]) == {"steady", "weaver"}
