@@ -335,7 +335,7 @@ class _Every:
 
 
 def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
-    """A worker process's share of :func:`_train_parallel` (one thread, like the caller).
+    """A worker process's share of :class:`_Training` (one thread, like the caller).
 
     Its progress goes to standard error, a line every 30 s, named ``<kind> <model>``.
     """
@@ -357,27 +357,43 @@ def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
     return str(train_baseline(kind, demos, persons, cfg, out, stream=progress))  # type: ignore[arg-type]
 
 
-def _train_parallel(jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int,
-                    stream: IO[str] | None = None) -> None:
-    """Train LORD seeds and baselines in ``jobs`` processes, started in the order given.
+class _Training:
+    """LORD seeds and baselines training in ``jobs`` processes, started in the order given, while the caller
+    goes on (:meth:`busy` says how many are still running; :meth:`wait` until every one is done).
 
     Each is deterministic for its seed, so the models are the same as trained
     one after the other (the caller then finds and reuses them). Each finished
     model is logged to ``stream`` with its time.
     """
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    if not jobs_list:
-        return
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=min(jobs, len(jobs_list)), mp_context=mp.get_context("spawn")) as ex:
-        futs = {ex.submit(_train_one, job): job for job in jobs_list}
-        for n, fut in enumerate(as_completed(futs), 1):
-            fut.result()
-            kind, out = futs[fut][0], futs[fut][4]
-            took = time.perf_counter() - t0
-            _log(stream, f"  trained {kind} -> {out} ({n}/{len(jobs_list)}, {took:.0f} s)")
+    def __init__(self, jobs_list: list[tuple[str, str, list[str], dict[str, Any], str]], jobs: int,
+                 stream: IO[str] | None = None) -> None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.stream = stream
+        self.t0 = time.perf_counter()
+        self.pool = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(jobs_list))),
+                                        mp_context=mp.get_context("spawn"))
+        self.futs = {self.pool.submit(_train_one, job): job for job in jobs_list}
+
+    def busy(self) -> int:
+        """How many of the models are still training."""
+        return sum(not f.done() for f in self.futs)
+
+    def wait(self) -> float:
+        """Block until every model is trained (raising a worker's error); the seconds since the start."""
+        from concurrent.futures import as_completed
+
+        try:
+            for n, fut in enumerate(as_completed(self.futs), 1):
+                fut.result()
+                kind, out = self.futs[fut][0], self.futs[fut][4]
+                _log(self.stream, f"  trained {kind} -> {out} ({n}/{len(self.futs)}, "
+                                  f"{time.perf_counter() - self.t0:.0f} s)")
+        finally:
+            self.pool.shutdown(cancel_futures=True)
+        return time.perf_counter() - self.t0
 
 
 def _make_one(job: tuple[str, dict[str, Any]]) -> None:
@@ -550,6 +566,7 @@ def evaluate(
             cfg = LordConfig.model_validate({**base_cfg, "seed": s})
             pending.append((d, cfg.model_dump()))
     configs = [dict(c["config"]) for _, _, c in loaded] + [c for _, c in pending]
+    training: _Training | None = None
     if jobs > 1 and (len(pending) + len(baselines) * len(configs)) > 1:
         # one pool for all the training, longest first (a LORD model, then a CVAE, then a BC)
         todo = [("lord", str(demos_path), list(trained_all), c, str(d)) for d, c in pending
@@ -557,21 +574,14 @@ def evaluate(
         todo += [(b, str(demos_path), list(trained_all), baseline_config(c, **extra),
                   str(out / "baselines" / f"model{mi}" / b))
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
-        t0 = time.perf_counter()
-        _log(stream, f"training {len(todo)} models ({', '.join(t[0] for t in todo)}), "
-                     f"{min(jobs, len(todo))} at a time")
-        _train_parallel(todo, jobs, stream)
-        timings["train_parallel_s"] = time.perf_counter() - t0
-    for d, c in pending:
-        if not _same_model(d, c, digest):
-            from style_models.lord.train import train
+        if todo:
+            _log(stream, f"training {len(todo)} models ({', '.join(t[0] for t in todo)}), "
+                         f"{min(jobs, len(todo))} at a time, beside the recordings that need none of them")
+            training = _Training(todo, jobs, stream)
 
-            _log(stream, f"training LORD seed {c['seed']} -> {d}")
-            t0 = time.perf_counter()
-            train(demos, d, LordConfig.model_validate(c), stream=None, evaluate=False)
-            timings[f"train_lord_seed{c['seed']}_s"] = time.perf_counter() - t0
-        model, card = load_model(d)
-        loaded.append((d, model, card))
+    def free() -> int:
+        """Worker processes for recordings now: the jobs the training leaves (at least this process)."""
+        return max(1, jobs - training.busy()) if training is not None else jobs
 
     held_out = scenes_of(demos, "test")[:scenes] if scenes else scenes_of(demos, "test")
     train_scenes = scenes_of(demos, "train")
@@ -587,7 +597,7 @@ def evaluate(
                 [(spec, params)],
                 train_scenes[: max(ks)] + held_out,
                 seed=int(demos.info.get("seed", 0)),
-                jobs=jobs,
+                jobs=free(),
             )
             for e in d.episodes():
                 e.label = label
@@ -610,14 +620,14 @@ def evaluate(
     specs.update({lab: (spec, params) for lab, spec, params in parsed_new})
     _log(
         stream,
-        f"evaluate-style: {len(loaded)} model(s), trained {trained}, unseen {unseen}, "
+        f"evaluate-style: {len(loaded) + len(pending)} model(s), trained {trained}, unseen {unseen}, "
         f"{len(held_out)} held-out scenes x {seeds} seeds, K = {ks}, baselines {list(baselines)}",
     )
 
     # ---- the ceiling: the synthetic persons again, other seeds
     t0 = time.perf_counter()
     ceiling_users = [(specs[p][0], specs[p][1], f"synthetic:{p}") for p in ref.persons if p in specs]
-    ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=jobs, stream=stream)
+    ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=free(), stream=stream)
     ceiling_rows = FG.row_figures(ref, ceiling, {f"synthetic:{p}": p for p in ref.persons}) if ceiling else {}
     if ceiling is not None:
         ceiling.save(out / "recordings" / "ceiling")
@@ -630,6 +640,47 @@ def evaluate(
             fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
     person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
 
+    from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
+
+    def lord_users(mp: dict[str, Any]) -> list[tuple[str, dict[str, Any], str]]:
+        """The rows of a LORD model that need no baseline: its trained and few-shot persons."""
+        users = [(f"lord:{p}", mp, f"lord:{p}") for p in trained]
+        if paper:
+            users += [(f"lord-paper:{p}", mp, f"lord-paper:{p}") for p in trained]
+        for u in unseen:
+            for k in ks:
+                d, n = fs_dirs[(u, k)]
+                users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
+        return users
+
+    def drive(users: list[tuple[str, dict[str, Any], str]], jobs_now: int) -> Demonstrations | None:
+        # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
+        few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
+        _embed_parallel([(spec, params) for spec, params, _ in few], jobs_now)
+        return record(users, held_out, seeds, jobs=jobs_now, stream=stream)
+
+    # ---- while the baselines train: the LORD rows of the models given
+    early: dict[int, Demonstrations | None] = {}
+    if training is not None:
+        for mi, (mdir, _, _) in enumerate(loaded):
+            t0 = time.perf_counter()
+            users = lord_users({"model": str(mdir)})
+            _log(stream, f"model{mi} ({mdir}): {len(users)} LORD users x {len(held_out)} scenes x "
+                         f"{seeds} seeds, beside the training")
+            early[mi] = drive(users, free())
+            timings[f"model{mi}_in_loop_lord_s"] = time.perf_counter() - t0
+        timings["train_parallel_s"] = training.wait()
+    for d, c in pending:
+        if not _same_model(d, c, digest):
+            from style_models.lord.train import train
+
+            _log(stream, f"training LORD seed {c['seed']} -> {d}")
+            t0 = time.perf_counter()
+            train(demos, d, LordConfig.model_validate(c), stream=None, evaluate=False)
+            timings[f"train_lord_seed{c['seed']}_s"] = time.perf_counter() - t0
+        model, card = load_model(d)
+        loaded.append((d, model, card))
+
     per_model: list[dict[str, Any]] = []
     offline_tasks: list[Callable[[], tuple[dict[str, Any], dict[str, float]]]] = []
     gens: list[Demonstrations | None] = []
@@ -639,8 +690,6 @@ def evaluate(
         mres: dict[str, Any] = {"dir": str(mdir), "seed": int(card["config"].get("seed", 0))}
         # baselines of the same capacity and seed
         bdirs: dict[str, Path] = {}
-        from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
-
         for b in baselines:
             t0 = time.perf_counter()
             cfg = baseline_config(card["config"], **extra)
@@ -663,12 +712,14 @@ def evaluate(
                 users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
                 for b, bd in bdirs.items():
                     users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
-        _log(stream, f"{tag} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} seeds")
+        done = {row for _, _, row in lord_users(mp)} if mi in early else set()
+        rest = [u for u in users if u[2] not in done]
+        _log(stream, f"{tag} ({mdir}): {len(rest)} users x {len(held_out)} scenes x {seeds} seeds")
         t0 = time.perf_counter()
-        # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
-        few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
-        _embed_parallel([(spec, params) for spec, params, _ in few], jobs)
-        gen = record(users, held_out, seeds, jobs=jobs, stream=stream)
+        gen = drive(rest, jobs)
+        parts = [g for g in (early.get(mi), gen) if g is not None]
+        if parts:
+            gen = Demonstrations.from_episodes([e for g in parts for e in g.episodes()], dt=parts[0].dt)
         timings[f"{tag}_in_loop_s"] = time.perf_counter() - t0
         rows = {row: _row_parts(row)[2] for _, _, row in users}
         mres["rows"] = FG.row_figures(ref, gen, rows) if gen is not None else {}

@@ -469,3 +469,25 @@ def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a
     assert {"lord:steady", "bc:steady", "lord@k1:tremor", "bc@k1:tremor"} <= set(fig["summary"])
     bc = json.loads((tmp_path / "out" / "baselines" / "model0" / "bc" / "model.json").read_text())
     assert bc["persons"] == ["steady", "weaver"]  # the same data as the model, population included
+
+
+def test_rows_recorded_beside_the_training_equal_a_recording_made_alone(run, demos_dir, model_dir):
+    """With --jobs 2 the LORD rows drive while the baselines train; the episodes are those recorded here alone."""
+    from style_models.fidelity.baselines import FEW_SHOT_TARGET
+    from style_models.fidelity.evaluate import record
+    from style_models.lord.evaluate import scenes_of
+
+    out, fig = run
+    assert "model0_in_loop_lord_s" in fig["timings"]  # the early part did run beside the training
+    gen = Demonstrations.load(out / "recordings" / "model0")
+    held = [s for s in scenes_of(Demonstrations.load(demos_dir), "test") if s.id in fig["held_out_scenes"]]
+    k = fig["few_shot_k_used"]["tremor@k3"]
+    few = {"model": str(model_dir), "demos": str(out / "few_shot" / "tremor" / "k3"), "k": k}
+    rows = [("lord:steady", {"model": str(model_dir)}, "lord:steady"), (FEW_SHOT_TARGET, few, "lord@k3:tremor")]
+    again = record(rows, held, 1, jobs=1)
+    for _, _, row in rows:
+        a, b = gen.select(gen.label == row), again.select(again.label == row)
+        assert len(a) == len(b) == len(held), row
+        for ea, eb in zip(a.episodes(), b.episodes(), strict=True):
+            np.testing.assert_array_equal(ea.pose, eb.pose)
+            np.testing.assert_array_equal(ea.joystick, eb.joystick)
