@@ -358,8 +358,11 @@ def _train_one(job: tuple[str, str, list[str], dict[str, Any], str]) -> str:
 
 
 class _Training:
-    """LORD seeds and baselines training in ``jobs`` processes, started in the order given, while the caller
-    goes on (:meth:`busy` says how many are still running; :meth:`wait` until every one is done).
+    """LORD seeds and baselines training in ``jobs`` processes, started in the order given.
+
+    The caller goes on meanwhile: :meth:`busy` says how many are still
+    running, :meth:`finished` whether one is trained, :meth:`wait_one` and
+    :meth:`wait` block until the next one or every one is done.
 
     Each is deterministic for its seed, so the models are the same as trained
     one after the other (the caller then finds and reuses them). Each finished
@@ -376,21 +379,39 @@ class _Training:
         self.pool = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(jobs_list))),
                                         mp_context=mp.get_context("spawn"))
         self.futs = {self.pool.submit(_train_one, job): job for job in jobs_list}
+        self.logged: set[Any] = set()
 
     def busy(self) -> int:
         """How many of the models are still training."""
         return sum(not f.done() for f in self.futs)
+
+    def finished(self, out: str | Path) -> bool:
+        """Whether the model bound for ``out`` is trained (False while it runs, or when it failed)."""
+        return any(job[4] == str(out) and f.done() and f.exception() is None for f, job in self.futs.items())
+
+    def log_done(self) -> None:
+        """Log each model trained since the last call, with its time."""
+        for f, job in self.futs.items():
+            if f.done() and f not in self.logged and f.exception() is None:
+                self.logged.add(f)
+                _log(self.stream, f"  trained {job[0]} -> {job[4]} ({len(self.logged)}/{len(self.futs)}, "
+                                  f"{time.perf_counter() - self.t0:.0f} s)")
+
+    def wait_one(self) -> None:
+        """Block until one more model is trained (or failed)."""
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        wait([f for f in self.futs if not f.done()], return_when=FIRST_COMPLETED)
+        self.log_done()
 
     def wait(self) -> float:
         """Block until every model is trained (raising a worker's error); the seconds since the start."""
         from concurrent.futures import as_completed
 
         try:
-            for n, fut in enumerate(as_completed(self.futs), 1):
+            for fut in as_completed(self.futs):
                 fut.result()
-                kind, out = self.futs[fut][0], self.futs[fut][4]
-                _log(self.stream, f"  trained {kind} -> {out} ({n}/{len(self.futs)}, "
-                                  f"{time.perf_counter() - self.t0:.0f} s)")
+                self.log_done()
         finally:
             self.pool.shutdown(cancel_futures=True)
         return time.perf_counter() - self.t0
@@ -642,15 +663,24 @@ def evaluate(
 
     from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
 
-    def lord_users(mp: dict[str, Any]) -> list[tuple[str, dict[str, Any], str]]:
-        """The rows of a LORD model that need no baseline: its trained and few-shot persons."""
-        users = [(f"lord:{p}", mp, f"lord:{p}") for p in trained]
-        if paper:
-            users += [(f"lord-paper:{p}", mp, f"lord-paper:{p}") for p in trained]
+    def rows_of(mp: dict[str, Any], bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
+        """A model's rows, ``(spec, params, row)``: LORD's and those of the baselines in ``bdirs``."""
+        users: list[tuple[str, dict[str, Any], str]] = []
+        for p in trained:
+            users.append((f"lord:{p}", mp, f"lord:{p}"))
+            if paper:
+                users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
+            if "bc" in bdirs:
+                users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
+            if "cvae" in bdirs:
+                pd, n = person_dirs[p]
+                users.append((TARGET, {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}, f"cvae:{p}"))
         for u in unseen:
             for k in ks:
                 d, n = fs_dirs[(u, k)]
                 users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
+                for b, bd in bdirs.items():
+                    users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
         return users
 
     def drive(users: list[tuple[str, dict[str, Any], str]], jobs_now: int) -> Demonstrations | None:
@@ -659,16 +689,36 @@ def evaluate(
         _embed_parallel([(spec, params) for spec, params, _ in few], jobs_now)
         return record(users, held_out, seeds, jobs=jobs_now, stream=stream)
 
-    # ---- while the baselines train: the LORD rows of the models given
-    early: dict[int, Demonstrations | None] = {}
+    # ---- while the baselines train: the rows that need none of them (LORD's, of the models given), then
+    # each baseline's rows as soon as it is trained, in the processes the training leaves
+    early: dict[int, list[Demonstrations]] = {}
+    driven: dict[int, set[str]] = {mi: set() for mi in range(len(loaded))}
     if training is not None:
-        for mi, (mdir, _, _) in enumerate(loaded):
-            t0 = time.perf_counter()
-            users = lord_users({"model": str(mdir)})
-            _log(stream, f"model{mi} ({mdir}): {len(users)} LORD users x {len(held_out)} scenes x "
-                         f"{seeds} seeds, beside the training")
-            early[mi] = drive(users, free())
-            timings[f"model{mi}_in_loop_lord_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        given = list(loaded)
+        while True:
+            training.log_done()
+            batch = None
+            for mi, (mdir, _, _) in enumerate(given):
+                ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
+                ready = {b: d for b, d in ready.items() if training.finished(d)}
+                users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]
+                if users:
+                    batch = (mi, mdir, users)
+                    break
+            if batch is None:
+                if not training.busy():
+                    break
+                training.wait_one()
+                continue
+            mi, mdir, users = batch
+            _log(stream, f"model{mi} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} seeds, "
+                         f"beside the training")
+            g = drive(users, free())
+            driven[mi].update(row for _, _, row in users)
+            if g is not None:
+                early.setdefault(mi, []).append(g)
+        timings["in_loop_beside_training_s"] = time.perf_counter() - t0
         timings["train_parallel_s"] = training.wait()
     for d, c in pending:
         if not _same_model(d, c, digest):
@@ -696,28 +746,12 @@ def evaluate(
             bdirs[b] = train_baseline(b, demos, trained_all, cfg, out / "baselines" / tag / b, stream=None)
             timings[f"{tag}_train_{b}_s"] = time.perf_counter() - t0
         mp = {"model": str(mdir)}
-        users: list[tuple[str, dict[str, Any], str]] = []
-        for p in trained:
-            users.append((f"lord:{p}", mp, f"lord:{p}"))
-            if paper:
-                users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
-            if "bc" in bdirs:
-                users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
-            if "cvae" in bdirs:
-                pd, n = person_dirs[p]
-                users.append((TARGET, {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}, f"cvae:{p}"))
-        for u in unseen:
-            for k in ks:
-                d, n = fs_dirs[(u, k)]
-                users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
-                for b, bd in bdirs.items():
-                    users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
-        done = {row for _, _, row in lord_users(mp)} if mi in early else set()
-        rest = [u for u in users if u[2] not in done]
+        users = rows_of(mp, bdirs)
+        rest = [u for u in users if u[2] not in driven.get(mi, set())]
         _log(stream, f"{tag} ({mdir}): {len(rest)} users x {len(held_out)} scenes x {seeds} seeds")
         t0 = time.perf_counter()
         gen = drive(rest, jobs)
-        parts = [g for g in (early.get(mi), gen) if g is not None]
+        parts = early.get(mi, []) + ([gen] if gen is not None else [])
         if parts:
             gen = Demonstrations.from_episodes([e for g in parts for e in g.episodes()], dt=parts[0].dt)
         timings[f"{tag}_in_loop_s"] = time.perf_counter() - t0

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 #: Bumped whenever ``embed_demos`` computes a code differently: codes cached by another version are not used.
-EMBED_VERSION = 1
+EMBED_VERSION = 2  # 2: the key covers the networks' and features' files too (user.EMBED_FILES)
 OFF = ("off", "0", "false", "no")
 
 _DIGESTS: dict[tuple[str, int, int], str] = {}

@@ -349,15 +349,26 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     return code.detach().numpy().copy()
 
 
-def _source_digest(fn: Any) -> str:
+#: The files whose code ``embed_demos`` runs besides its own: the networks, the head, the driver's and the
+#: windows' features (an edit there can move a code's last bits, as the driver's restructuring of
+#: 2026-12-17 did by up to 4e-5).
+EMBED_FILES = ("lord/nets.py", "lord/head.py", "lord/features.py", "windows.py")
+
+
+def _source_digest(fn: Any, files: tuple[str, ...] = ()) -> str:
     import hashlib
     import inspect
 
-    return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()[:16]
+    h = hashlib.sha256(inspect.getsource(fn).encode())
+    root = Path(__file__).resolve().parent.parent
+    for f in files:
+        h.update((root / f).read_bytes())
+    return h.hexdigest()[:16]
 
 
-#: Part of a cached code's key (``codecache``): an edit of ``embed_demos`` never gets an old code.
-EMBED_SOURCE = _source_digest(embed_demos)
+#: Part of a cached code's key (``codecache``): an edit of ``embed_demos`` or of :data:`EMBED_FILES` never
+#: gets an old code.
+EMBED_SOURCE = _source_digest(embed_demos, EMBED_FILES)
 
 
 # --------------------------------------------------------------------------- registry factories

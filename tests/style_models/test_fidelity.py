@@ -478,7 +478,7 @@ def test_rows_recorded_beside_the_training_equal_a_recording_made_alone(run, dem
     from style_models.lord.evaluate import scenes_of
 
     out, fig = run
-    assert "model0_in_loop_lord_s" in fig["timings"]  # the early part did run beside the training
+    assert fig["timings"]["in_loop_beside_training_s"] > 0  # the early part did run beside the training
     gen = Demonstrations.load(out / "recordings" / "model0")
     held = [s for s in scenes_of(Demonstrations.load(demos_dir), "test") if s.id in fig["held_out_scenes"]]
     k = fig["few_shot_k_used"]["tremor@k3"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -513,6 +514,23 @@ def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir
     files[0].unlink()
     assert np.array_equal(make_user(spec, params).code, want)
     assert not files[0].exists()
+
+
+def test_a_cached_codes_key_covers_the_files_the_embedding_runs(tmp_path, monkeypatch):
+    """An edit of the networks or the features (not only of embed_demos) gives another key: no stale code."""
+    import style_models.lord.user as U
+
+    root = Path(U.__file__).resolve().parent.parent
+    assert all((root / f).exists() for f in U.EMBED_FILES) and "lord/nets.py" in U.EMBED_FILES
+    assert U._source_digest(U.embed_demos, U.EMBED_FILES) == U.EMBED_SOURCE
+    fake = tmp_path / "style_models"
+    for f in U.EMBED_FILES:
+        (fake / f).parent.mkdir(parents=True, exist_ok=True)
+        (fake / f).write_bytes((root / f).read_bytes())
+    monkeypatch.setattr(U, "__file__", str(fake / "lord" / "user.py"))
+    assert U._source_digest(U.embed_demos, U.EMBED_FILES) == U.EMBED_SOURCE
+    (fake / "lord" / "nets.py").write_bytes((root / "lord" / "nets.py").read_bytes() + b"# edited\n")
+    assert U._source_digest(U.embed_demos, U.EMBED_FILES) != U.EMBED_SOURCE
 
 
 def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
