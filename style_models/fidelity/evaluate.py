@@ -22,6 +22,14 @@ Steps (each MODEL directory is one training seed):
    ``prefix`` frames of recorded trajectories;
 4. the spread: every scalar figure of a row as mean, standard deviation and
    the per-model values.
+
+With ``jobs > 1`` the models to train (more LORD seeds, every baseline)
+train in one pool of ``jobs`` processes while this process goes on with
+what needs none of them: the new persons, the reference, the ceiling and
+the LORD rows of the models given, then each baseline's rows as soon as
+that baseline is trained, in the processes the training leaves (at least
+this one). The rest is recorded once the pool is done. Every episode is
+seeded, so the figures do not depend on the order (tested).
 """
 
 from __future__ import annotations
