@@ -412,6 +412,13 @@ class _Training:
         wait([f for f in self.futs if not f.done()], return_when=FIRST_COMPLETED)
         self.log_done()
 
+    def abort(self) -> None:
+        """Cancel the models not started and stop the running ones (after an error elsewhere)."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())  # no public way to stop one
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.kill()
+
     def wait(self) -> float:
         """Block until every model is trained (raising a worker's error); the seconds since the start."""
         from concurrent.futures import as_completed
@@ -608,126 +615,133 @@ def evaluate(
                          f"{min(jobs, len(todo))} at a time, beside the recordings that need none of them")
             training = _Training(todo, jobs, stream)
 
-    def free() -> int:
-        """Worker processes for recordings now: the jobs the training leaves (at least this process)."""
-        return max(1, jobs - training.busy()) if training is not None else jobs
+    try:
+        def free() -> int:
+            """Worker processes for recordings now: the jobs the training leaves (at least this process)."""
+            return max(1, jobs - training.busy()) if training is not None else jobs
 
-    held_out = scenes_of(demos, "test")[:scenes] if scenes else scenes_of(demos, "test")
-    train_scenes = scenes_of(demos, "train")
-    # ---- new persons: recorded on up to max(ks) train scenes and on the held-out scenes
-    new_demos = None
-    if parsed_new:
-        from style_models.recording import generate
+        held_out = scenes_of(demos, "test")[:scenes] if scenes else scenes_of(demos, "test")
+        train_scenes = scenes_of(demos, "train")
+        # ---- new persons: recorded on up to max(ks) train scenes and on the held-out scenes
+        new_demos = None
+        if parsed_new:
+            from style_models.recording import generate
 
+            t0 = time.perf_counter()
+            eps = []
+            for label, spec, params in parsed_new:
+                d = generate(
+                    [(spec, params)],
+                    train_scenes[: max(ks)] + held_out,
+                    seed=int(demos.info.get("seed", 0)),
+                    jobs=free(),
+                )
+                for e in d.episodes():
+                    e.label = label
+                    eps.append(e)
+                _log(stream, f"recorded new person {label} ({spec}): {len(d)} episodes")
+            new_demos = Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
+            new_demos.save(out / "new_persons")
+            timings["record_new_persons_s"] = time.perf_counter() - t0
+        synthetic = demos if new_demos is None else Demonstrations.concat([demos, new_demos])
+        held_ids = {s.id for s in held_out}
+        # the reference: train scenes plus the evaluated held-out scenes
+        keep = (synthetic.split == "train") | np.isin(synthetic.scene, list(held_ids))
+        keep &= ~np.isin(synthetic.label, population)
+        synthetic = synthetic.select(keep)
         t0 = time.perf_counter()
-        eps = []
-        for label, spec, params in parsed_new:
-            d = generate(
-                [(spec, params)],
-                train_scenes[: max(ks)] + held_out,
-                seed=int(demos.info.get("seed", 0)),
-                jobs=free(),
-            )
-            for e in d.episodes():
-                e.label = label
-                eps.append(e)
-            _log(stream, f"recorded new person {label} ({spec}): {len(d)} episodes")
-        new_demos = Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
-        new_demos.save(out / "new_persons")
-        timings["record_new_persons_s"] = time.perf_counter() - t0
-    synthetic = demos if new_demos is None else Demonstrations.concat([demos, new_demos])
-    held_ids = {s.id for s in held_out}
-    # the reference: train scenes plus the evaluated held-out scenes
-    keep = (synthetic.split == "train") | np.isin(synthetic.scene, list(held_ids))
-    keep &= ~np.isin(synthetic.label, population)
-    synthetic = synthetic.select(keep)
-    t0 = time.perf_counter()
-    ref = FG.Reference(synthetic, length=window, among=trained)
-    timings["reference_s"] = time.perf_counter() - t0
-    unseen = [p for p in ref.persons if p not in trained and (wanted is None or p in wanted)]
-    specs = {u["label"]: (u["spec"], u.get("params", {})) for u in demos.info.get("users", [])}
-    specs.update({lab: (spec, params) for lab, spec, params in parsed_new})
-    _log(
-        stream,
-        f"evaluate-style: {len(loaded) + len(pending)} model(s), trained {trained}, unseen {unseen}, "
-        f"{len(held_out)} held-out scenes x {seeds} seeds, K = {ks}, baselines {list(baselines)}",
-    )
+        ref = FG.Reference(synthetic, length=window, among=trained)
+        timings["reference_s"] = time.perf_counter() - t0
+        unseen = [p for p in ref.persons if p not in trained and (wanted is None or p in wanted)]
+        specs = {u["label"]: (u["spec"], u.get("params", {})) for u in demos.info.get("users", [])}
+        specs.update({lab: (spec, params) for lab, spec, params in parsed_new})
+        _log(
+            stream,
+            f"evaluate-style: {len(loaded) + len(pending)} model(s), trained {trained}, unseen {unseen}, "
+            f"{len(held_out)} held-out scenes x {seeds} seeds, K = {ks}, baselines {list(baselines)}",
+        )
 
-    # ---- the ceiling: the synthetic persons again, other seeds
-    t0 = time.perf_counter()
-    ceiling_users = [(specs[p][0], specs[p][1], f"synthetic:{p}") for p in ref.persons if p in specs]
-    ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=free(), stream=stream)
-    ceiling_rows = FG.row_figures(ref, ceiling, {f"synthetic:{p}": p for p in ref.persons}) if ceiling else {}
-    if ceiling is not None:
-        ceiling.save(out / "recordings" / "ceiling")
-    timings["ceiling_s"] = time.perf_counter() - t0
+        # ---- the ceiling: the synthetic persons again, other seeds
+        t0 = time.perf_counter()
+        ceiling_users = [(specs[p][0], specs[p][1], f"synthetic:{p}") for p in ref.persons if p in specs]
+        ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=free(), stream=stream)
+        ceiling_rows = (FG.row_figures(ref, ceiling, {f"synthetic:{p}": p for p in ref.persons})
+                        if ceiling else {})
+        if ceiling is not None:
+            ceiling.save(out / "recordings" / "ceiling")
+        timings["ceiling_s"] = time.perf_counter() - t0
 
-    # ---- demonstrations the few-shot users and the CVAE read
-    fs_dirs: dict[tuple[str, int], tuple[Path, int]] = {}
-    for u in unseen:
-        for k in ks:
-            fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
-    person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
-
-    from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
-
-    def rows_of(mp: dict[str, Any], bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
-        """A model's rows, ``(spec, params, row)``: LORD's and those of the baselines in ``bdirs``."""
-        users: list[tuple[str, dict[str, Any], str]] = []
-        for p in trained:
-            users.append((f"lord:{p}", mp, f"lord:{p}"))
-            if paper:
-                users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
-            if "bc" in bdirs:
-                users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
-            if "cvae" in bdirs:
-                pd, n = person_dirs[p]
-                users.append((TARGET, {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}, f"cvae:{p}"))
+        # ---- demonstrations the few-shot users and the CVAE read
+        fs_dirs: dict[tuple[str, int], tuple[Path, int]] = {}
         for u in unseen:
             for k in ks:
-                d, n = fs_dirs[(u, k)]
-                users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
-                for b, bd in bdirs.items():
-                    users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
-        return users
+                fs_dirs[(u, k)] = _subset_dir(synthetic, u, k, out / "few_shot" / u / f"k{k}")
+        person_dirs = {p: _subset_dir(synthetic, p, 10**6, out / "persons" / p) for p in trained}
 
-    def drive(users: list[tuple[str, dict[str, Any], str]], jobs_now: int) -> Demonstrations | None:
-        # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
-        few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
-        _embed_parallel([(spec, params) for spec, params, _ in few], jobs_now)
-        return record(users, held_out, seeds, jobs=jobs_now, stream=stream)
+        from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
 
-    # ---- while the baselines train: the rows that need none of them (LORD's, of the models given), then
-    # each baseline's rows as soon as it is trained, in the processes the training leaves
-    early: dict[int, list[Demonstrations]] = {}
-    driven: dict[int, set[str]] = {mi: set() for mi in range(len(loaded))}
-    if training is not None:
-        t0 = time.perf_counter()
-        given = list(loaded)
-        while True:
-            training.log_done()
-            batch = None
-            for mi, (mdir, _, _) in enumerate(given):
-                ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
-                ready = {b: d for b, d in ready.items() if training.finished(d)}
-                users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]
-                if users:
-                    batch = (mi, mdir, users)
-                    break
-            if batch is None:
-                if not training.busy():
-                    break
-                training.wait_one()
-                continue
-            mi, mdir, users = batch
-            _log(stream, f"model{mi} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} seeds, "
-                         f"beside the training")
-            g = drive(users, free())
-            driven[mi].update(row for _, _, row in users)
-            if g is not None:
-                early.setdefault(mi, []).append(g)
-        timings["in_loop_beside_training_s"] = time.perf_counter() - t0
-        timings["train_parallel_s"] = training.wait()
+        def rows_of(mp: dict[str, Any], bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
+            """A model's rows, ``(spec, params, row)``: LORD's and those of the baselines in ``bdirs``."""
+            users: list[tuple[str, dict[str, Any], str]] = []
+            for p in trained:
+                users.append((f"lord:{p}", mp, f"lord:{p}"))
+                if paper:
+                    users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
+                if "bc" in bdirs:
+                    users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
+                if "cvae" in bdirs:
+                    pd, n = person_dirs[p]
+                    cvae = {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}
+                    users.append((TARGET, cvae, f"cvae:{p}"))
+            for u in unseen:
+                for k in ks:
+                    d, n = fs_dirs[(u, k)]
+                    users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
+                    for b, bd in bdirs.items():
+                        users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
+            return users
+
+        def drive(users: list[tuple[str, dict[str, Any], str]], jobs_now: int) -> Demonstrations | None:
+            # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
+            few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
+            _embed_parallel([(spec, params) for spec, params, _ in few], jobs_now)
+            return record(users, held_out, seeds, jobs=jobs_now, stream=stream)
+
+        # ---- while the baselines train: the rows that need none of them (LORD's, of the models given), then
+        # each baseline's rows as soon as it is trained, in the processes the training leaves
+        early: dict[int, list[Demonstrations]] = {}
+        driven: dict[int, set[str]] = {mi: set() for mi in range(len(loaded))}
+        if training is not None:
+            t0 = time.perf_counter()
+            given = list(loaded)
+            while True:
+                training.log_done()
+                batch = None
+                for mi, (mdir, _, _) in enumerate(given):
+                    ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
+                    ready = {b: d for b, d in ready.items() if training.finished(d)}
+                    users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]
+                    if users:
+                        batch = (mi, mdir, users)
+                        break
+                if batch is None:
+                    if not training.busy():
+                        break
+                    training.wait_one()
+                    continue
+                mi, mdir, users = batch
+                _log(stream, f"model{mi} ({mdir}): {len(users)} users x {len(held_out)} scenes x {seeds} "
+                             "seeds, beside the training")
+                g = drive(users, free())
+                driven[mi].update(row for _, _, row in users)
+                if g is not None:
+                    early.setdefault(mi, []).append(g)
+            timings["in_loop_beside_training_s"] = time.perf_counter() - t0
+            timings["train_parallel_s"] = training.wait()
+    except BaseException:  # a failure here: stop the training too rather than wait for it at exit
+        if training is not None:
+            training.abort()
+        raise
     for d, c in pending:
         if not _same_model(d, c, digest):
             from style_models.lord.train import train

@@ -491,3 +491,24 @@ def test_rows_recorded_beside_the_training_equal_a_recording_made_alone(run, dem
         for ea, eb in zip(a.episodes(), b.episodes(), strict=True):
             np.testing.assert_array_equal(ea.pose, eb.pose)
             np.testing.assert_array_equal(ea.joystick, eb.joystick)
+
+
+def test_a_failed_training_is_raised_and_an_aborted_one_stops(demos_dir, tmp_path):
+    """The pool that trains beside the recordings: a worker's error reaches the caller; abort() stops it."""
+    from style_models.fidelity.baselines import baseline_config
+    from style_models.fidelity.evaluate import _Training
+    from style_models.lord.config import LordConfig
+
+    cfg = baseline_config(LordConfig.tiny(persons=TRAINED).model_dump(), epochs=1)
+    bad = _Training([("bc", str(tmp_path / "missing"), TRAINED, cfg, str(tmp_path / "bc"))], 1)
+    with pytest.raises(DataError, match="missing"):
+        bad.wait()
+    long = baseline_config(LordConfig.tiny(persons=TRAINED).model_dump(), epochs=10_000)
+    run = _Training([("bc", str(demos_dir), TRAINED, long, str(tmp_path / "bc2"))], 1)
+    assert run.busy() == 1 and not run.finished(tmp_path / "bc2")
+    procs = list(run.pool._processes.values())
+    run.abort()
+    for p in procs:
+        p.join(timeout=20)
+        assert not p.is_alive()
+    assert not (tmp_path / "bc2" / "model.pt").exists()
