@@ -713,11 +713,10 @@ def evaluate(
         driven: dict[int, set[str]] = {mi: set() for mi in range(len(loaded))}
         if training is not None:
             t0 = time.perf_counter()
-            given = list(loaded)
             while True:
                 training.log_done()
                 batch = None
-                for mi, (mdir, _, _) in enumerate(given):
+                for mi, (mdir, _, _) in enumerate(loaded):  # the models given (pending ones are loaded later)
                     ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
                     ready = {b: d for b, d in ready.items() if training.finished(d)}
                     users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]

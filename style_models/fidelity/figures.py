@@ -196,21 +196,19 @@ class Reference:
             )
         self.classifiers: dict[str, Any] = {}
         self.ceiling: dict[str, Any] = {}
-        for kind in ("trajectory", "command"):
-            x = _features(tr, kind)
-            self.classifiers[kind] = MLP(seed=seed).fit(x, tr.y, len(self.persons))
         self.among = [p for p in self.persons if among is not None and p in among]
         if not 2 <= len(self.among) < len(self.persons):
             self.among = []
         self.among_classifiers: dict[str, Any] = {}
-        if self.among:
-            tra = _windows(synthetic, length, stride, "train", self.among)
-            for kind in ("trajectory", "command"):
-                x = _features(tra, kind)
-                self.among_classifiers[kind] = MLP(seed=seed).fit(x, tra.y, len(self.among))
+        feats = {kind: _features(tr, kind) for kind in ("trajectory", "command")}
+        keep, y_among = self.among_labels(tr.y)
+        for kind, x in feats.items():
+            self.classifiers[kind] = MLP(seed=seed).fit(x, tr.y, len(self.persons))
+            if self.among:
+                self.among_classifiers[kind] = MLP(seed=seed).fit(x[keep], y_among, len(self.among))
         # distance matrix: standardisation and within-person covariance from the train episodes,
         # each person's held-out episodes as its centroid
-        xtr = _features(tr, "trajectory")
+        xtr = feats["trajectory"]
         sd = xtr.std(0)
         self.keep = sd > 1e-6  # features constant over every synthetic window say nothing about persons
         self.mu, self.sd = xtr.mean(0), sd + 1e-9
@@ -232,6 +230,16 @@ class Reference:
             self.freq, self.spectra[p] = turn_rate_spectrum(
                 synthetic.select((synthetic.label == p) & (synthetic.split == "test"))
             )
+
+    def among_labels(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The windows of the trained persons among labels ``y`` (indices into ``persons``), and theirs.
+
+        Returns a mask over ``y`` and the kept labels as indices into ``among``.
+        """
+        index = np.full(len(self.persons), -1)
+        index[[self.persons.index(p) for p in self.among]] = np.arange(len(self.among))
+        keep = index[y] >= 0
+        return keep, index[y][keep]
 
     def standardise(self, x: np.ndarray) -> np.ndarray:
         """Window features standardised on the synthetic train windows (informative ones, clipped at +-10)."""
@@ -377,20 +385,20 @@ def ceiling_figures(ref: Reference) -> dict[str, Any]:
     """The classifier's recall and confusion on the synthetic held-out windows themselves."""
     te = _windows(ref.demos, ref.length, ref.stride, "test", ref.persons)
     out: dict[str, Any] = {}
+    keep, y_among = ref.among_labels(te.y)
     for kind in ("trajectory", "command"):
-        pred = ref.classifiers[kind].predict(_features(te, kind))
+        x = _features(te, kind)
+        pred = ref.classifiers[kind].predict(x)
         cm = np.zeros((len(ref.persons), len(ref.persons)), int)
         np.add.at(cm, (te.y, pred), 1)
         out[kind] = {
             "recall": {p: float(cm[i, i] / max(1, cm[i].sum())) for i, p in enumerate(ref.persons)},
             "confusion": cm.tolist(),
         }
-    if ref.among:
-        tea = _windows(ref.demos, ref.length, ref.stride, "test", ref.among)
-        for kind, clf in ref.among_classifiers.items():
-            pred = clf.predict(_features(tea, kind))
+        if kind in ref.among_classifiers:
+            pa = ref.among_classifiers[kind].predict(x[keep])
             out[f"{kind}_trained"] = {
-                "recall": {p: float(np.mean(pred[tea.y == i] == i)) if np.any(tea.y == i) else math.nan
+                "recall": {p: float(np.mean(pa[y_among == i] == i)) if np.any(y_among == i) else math.nan
                            for i, p in enumerate(ref.among)},
                 "classes": list(ref.among),
             }

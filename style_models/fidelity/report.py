@@ -186,14 +186,13 @@ def markdown(fig: dict[str, Any]) -> str:
         + ", ".join(f"{p} {_f(v)}" for p, v in cl["trajectory"]["recall"].items())
         + "; command "
         + ", ".join(f"{p} {_f(v)}" for p, v in cl["command"]["recall"].items())
-        + "."
         + (
             "; among the trained persons alone, trajectory "
             + ", ".join(f"{p} {_f(v)}" for p, v in cl["trajectory_trained"]["recall"].items())
-            + "."
             if "trajectory_trained" in cl
             else ""
-        ),
+        )
+        + ".",
         "",
     ]
     pre = fig.get("prerecorded") or {}

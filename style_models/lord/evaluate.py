@@ -184,50 +184,47 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
     tr = synthetic.windows(length, 2, form="paper", pad=0, split="train", labels=labels)
     te = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=labels)
     xtr = window_features(tr, np.arange(len(tr)), "trajectory")
-    clf = Softmax().fit(xtr, tr.y, len(labels))
-    ceiling = {}
-    pte = clf.predict(window_features(te, np.arange(len(te)), "trajectory"))
-    for i, lab in enumerate(labels):
-        ceiling[lab] = float(np.mean(pte[te.y == i] == i)) if np.any(te.y == i) else math.nan
+    xte = window_features(te, np.arange(len(te)), "trajectory")
     lw = lord.windows(length, 2, form="paper", pad=0)
     lx = window_features(lw, np.arange(len(lw)), "trajectory") if len(lw) else np.zeros((0, xtr.shape[1]))
-    lpred = clf.predict(lx) if len(lx) else np.zeros(0, int)
-    lab_of_ep = lord.label
     users = lord.labels
     target = {u: u.split(":", 1)[1].split("@")[0] if ":" in u else u for u in users}
-    classifier = {}
-    for u in users:
-        m = lab_of_ep[lw.episode] == u
-        want = target[u]
-        hist = {labels[k]: int(np.sum(lpred[m] == k)) for k in range(len(labels))}
-        classifier[u] = {
-            "imitates": want,
-            "recall": float(np.mean(lpred[m] == labels.index(want))) if m.any() and want in labels else math.nan,
-            "predicted": max(hist, key=hist.get) if m.any() else None,
-            "windows": int(m.sum()),
-        }
+    wuser = lord.label[lw.episode] if len(lw) else np.zeros(0, str)
+
+    def classify(classes: list[str]) -> tuple[dict[str, float], dict[str, Any]]:
+        """A classifier whose classes are ``classes`` (of ``labels``): its ceiling and each user's row."""
+        idx = np.array([labels.index(c) for c in classes])
+        ktr, kte = np.isin(tr.y, idx), np.isin(te.y, idx)
+        relabel = np.full(len(labels), -1)
+        relabel[idx] = np.arange(len(classes))
+        clf = Softmax().fit(xtr[ktr], relabel[tr.y[ktr]], len(classes))
+        pte, yte = clf.predict(xte[kte]), relabel[te.y[kte]]
+        ceil = {c: float(np.mean(pte[yte == i] == i)) if np.any(yte == i) else math.nan
+                for i, c in enumerate(classes)}
+        lpred = clf.predict(lx) if len(lx) else np.zeros(0, int)
+        rows = {}
+        for u in users:
+            m, want = wuser == u, target[u]
+            hist = np.bincount(lpred[m], minlength=len(classes))
+            rows[u] = {
+                "imitates": want,
+                "recall": float(hist[classes.index(want)] / hist.sum()) if m.any() and want in classes
+                else math.nan,
+                "predicted": classes[int(np.argmax(hist))] if m.any() else None,
+                "windows": int(m.sum()),
+            }
+        return ceil, rows
+
+    ceiling, classifier = classify(labels)
     among = [x for x in labels if trained is not None and x in trained]
     classifier_trained: dict[str, Any] = {}
     ceiling_trained: dict[str, float] = {}
     if 2 <= len(among) < len(labels):
-        tra = synthetic.windows(length, 2, form="paper", pad=0, split="train", labels=among)
-        tea = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=among)
-        clf_t = Softmax().fit(window_features(tra, np.arange(len(tra)), "trajectory"), tra.y, len(among))
-        pa = clf_t.predict(window_features(tea, np.arange(len(tea)), "trajectory"))
-        ceiling_trained = {lab: float(np.mean(pa[tea.y == i] == i)) if np.any(tea.y == i) else math.nan
-                           for i, lab in enumerate(among)}
-        lpa = clf_t.predict(lx) if len(lx) else np.zeros(0, int)
-        for u in users:
-            m = lab_of_ep[lw.episode] == u
-            if target[u] in among and m.any():
-                hist = np.bincount(lpa[m], minlength=len(among))
-                classifier_trained[u] = {"recall": float(hist[among.index(target[u])] / hist.sum()),
-                                         "predicted": among[int(np.argmax(hist))]}
+        ceiling_trained, rows = classify(among)
+        classifier_trained = {u: r for u, r in rows.items() if r["imitates"] in among and r["windows"]}
     # (b) distances in pooled within-person SDs, features standardised on the synthetic train windows
     mu, sd = xtr.mean(0), xtr.std(0) + 1e-9
-    sw = synthetic.windows(length, 2, form="paper", pad=0, split="test", labels=labels)
-    sx = (window_features(sw, np.arange(len(sw)), "trajectory") - mu) / sd
-    seps, smeans = _episode_means(sw, sx)
+    seps, smeans = _episode_means(te, (xte - mu) / sd)
     slab = synthetic.label[seps]
     cents = {lab: smeans[slab == lab].mean(0) for lab in labels if np.any(slab == lab)}
     resid = np.concatenate([smeans[slab == lab] - cents[lab] for lab in cents])
