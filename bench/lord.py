@@ -73,6 +73,13 @@ def inference(model_dir: str | None, n: int) -> dict:
                 return model.drive(model.norm_driver(torch.from_numpy(x)), u._style).double().numpy()
 
         out[f"driver_every_call_batch1_ms_threads{threads}"] = 1e3 * _time(every_call, n)
+        params = model.drive_constants(user._style)  # once, but on the parameters themselves (autograd's)
+
+        def on_params(x=x, c=params):  # the control step before 2026-12-17's second change
+            with torch.no_grad():
+                return model.driver.run(model.norm_driver(torch.from_numpy(x)), c).double().numpy()
+
+        out[f"driver_on_params_batch1_ms_threads{threads}"] = 1e3 * _time(on_params, n)
         xb = np.repeat(x, 64, axis=0)
         t = _time(lambda u=user, xb=xb: u.outputs(xb), max(20, n // 10))
         out[f"driver_batch64_ms_per_step_threads{threads}"] = 1e3 * t / 64
@@ -160,13 +167,20 @@ def main() -> int:
         f"| driver network, batch 1, the code's constants made at every call (baseline of the row above) | "
         f"{inf['driver_every_call_batch1_ms_threads1']:.3f} ms | "
         f"{inf[f'driver_every_call_batch1_ms_threads{c}']:.3f} ms |",
+        "| driver network, batch 1, constants once but the parameters themselves under `no_grad` "
+        f"(baseline of the first driver row) | {inf['driver_on_params_batch1_ms_threads1']:.3f} ms | "
+        f"{inf[f'driver_on_params_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 64, per step | {inf['driver_batch64_ms_per_step_threads1']:.4f} ms | "
         f"{inf[f'driver_batch64_ms_per_step_threads{c}']:.4f} ms |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
         "",
-        f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 "
-        f"{inf['driver_every_call_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker with "
-        "the code's constants made once per episode (the same bits, tested); target 0.5 ms per "
+        f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 (the code's "
+        "constants made once per episode, the weights detached from autograd, in `inference_mode`: the same "
+        "bits, tested) "
+        f"{inf['driver_every_call_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker than "
+        "with the constants made at every call and "
+        f"{inf['driver_on_params_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker than "
+        "with them made once but on the parameters themselves; target 0.5 ms per "
         f"step at batch 1 on one thread. Checkpoint {res['checkpoint_mb']:.1f} MB (target 20 MB).",
         "",
         "Training, seconds per epoch on one thread ("

@@ -489,14 +489,11 @@ class BaselineUser:
         h = self._hist
         h.push(obs)
         x = driver_inputs(
-            np.stack(h.pose)[None],
-            np.stack(h.vel)[None],
-            np.stack(h.joy)[None],
-            np.stack(h.plan)[None],
+            *h.batch(),
             np.asarray(obs.preview, float)[None],
             np.asarray(obs.goal, float)[None],
         )
-        with torch.no_grad():
+        with torch.inference_mode():
             xn = (torch.from_numpy(x) - self.model.x_mu) / self.model.x_sd
             out = self.model.driver(xn, self._cond).double().numpy()[0]
         if not np.all(np.isfinite(out)):

@@ -13,8 +13,10 @@ from style_models.lord import head as H
 from style_models.lord.config import LordConfig
 from style_models.lord.features import WINDOW_FEATURES, driver_width
 
-#: What the driver's output takes from the style codes alone (``Driver.constants``).
-Consts = tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]
+#: What the driver's output takes from the style codes alone, and the weights it runs with
+#: (``Driver.constants``): codes, each layer's ``(scale, beta)``, and the tensors of ``inp``, each layer's
+#: ``lin`` and ``head`` as ``(weight, bias)``.
+Consts = tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]], list[tuple[torch.Tensor, torch.Tensor]]]
 
 
 class Modulated(nn.Module):
@@ -33,11 +35,15 @@ class Modulated(nn.Module):
         gamma, beta = self.mod(style).chunk(2, dim=-1)
         return 1.0 + gamma, beta
 
-    def apply(self, h: torch.Tensor, scale: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
-        """``act(norm(W h) * scale + beta)``, the submodules called through their functions (no hooks)."""
+    def apply(self, h: torch.Tensor, scale: torch.Tensor, beta: torch.Tensor,
+              lin: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        """``act(norm(W h) * scale + beta)``, the submodules called through their functions (no hooks).
+
+        ``lin``: ``(weight, bias)`` to use for ``W`` (default the layer's own parameters).
+        """
         F = torch.nn.functional
-        n = F.layer_norm(F.linear(h, self.lin.weight, self.lin.bias), self.norm.normalized_shape, None, None,
-                         self.norm.eps)
+        w, b = lin if lin is not None else (self.lin.weight, self.lin.bias)
+        n = F.layer_norm(F.linear(h, w, b), self.norm.normalized_shape, None, None, self.norm.eps)
         return F.silu(n * scale + beta)
 
     def forward(self, h: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
@@ -98,22 +104,38 @@ class Driver(nn.Module):
         self.nc = H.width(cfg.components)
         self.head = nn.Linear(h, 2 * self.nc)
 
-    def constants(self, style: torch.Tensor) -> Consts:
-        """What the output takes from the style codes alone: the codes and each layer's modulation.
+    def constants(self, style: torch.Tensor, frozen: bool = False) -> Consts:
+        """What the output takes from the style codes alone (codes, each layer's modulation), and the weights.
 
         A user whose code stays fixed computes them once per episode
         (``LordUser``): a control step is mostly per-call overhead at batch 1.
+        ``frozen``: the weights detached from autograd (the same storage, so
+        the same bits): a batch-1 call on the parameters themselves spends
+        ~0.08 ms of its ~0.24 in autograd's bookkeeping even under ``no_grad``
+        (bench/lord.py). Training takes the parameters (``frozen`` False).
         """
-        return style, [layer.modulation(style) for layer in self.layers]
+        linears = [self.inp, *(layer.lin for layer in self.layers), self.head]
+        weights = [(m.weight, m.bias) for m in linears]
+        if frozen:
+            weights = [(w.detach(), b.detach()) for w, b in weights]
+            style = style.detach()
+        mods = [layer.modulation(style) for layer in self.layers]
+        if frozen:
+            mods = [(s.detach(), b.detach()) for s, b in mods]
+        return style, mods, weights
 
     def run(self, x: torch.Tensor, consts: Consts) -> torch.Tensor:
         """(B, width) inputs and :meth:`constants` of (B or 1, style_dim) codes -> (B, 2, 2 + 3 M)."""
+        return self.run_joined(torch.cat([x, consts[0]], dim=-1), consts)
+
+    def run_joined(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
+        """:meth:`run` of inputs already joined with their codes, (B, width + style_dim)."""
         F = torch.nn.functional
-        style, mods = consts
-        h = F.silu(F.linear(torch.cat([x, style], dim=-1), self.inp.weight, self.inp.bias))
-        for layer, (scale, beta) in zip(self.layers, mods, strict=True):
-            h = h + layer.apply(h, scale, beta)
-        return F.linear(h, self.head.weight, self.head.bias).view(-1, 2, self.nc)
+        _, mods, weights = consts
+        h = F.silu(F.linear(xs, *weights[0]))
+        for layer, (scale, beta), lin in zip(self.layers, mods, weights[1:-1], strict=True):
+            h = h + layer.apply(h, scale, beta, lin)
+        return F.linear(h, *weights[-1]).view(-1, 2, self.nc)
 
     def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
@@ -173,9 +195,9 @@ class LordModel(nn.Module):
         """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread."""
         return self.driver(xn, style / self.style_sd)
 
-    def drive_constants(self, style: torch.Tensor) -> Consts:
+    def drive_constants(self, style: torch.Tensor, frozen: bool = False) -> Consts:
         """``Driver.constants`` of codes (B or 1, style_dim) for ``driver.run``: the bits of :meth:`drive`."""
-        return self.driver.constants(style / self.style_sd)
+        return self.driver.constants(style / self.style_sd, frozen)
 
     def norm_driver(self, x: torch.Tensor) -> torch.Tensor:
         """Standardise driver inputs (B, width)."""

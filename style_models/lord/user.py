@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -100,31 +99,44 @@ def person_code(model: Any, card: dict[str, Any], person: str, where: str) -> np
 
 
 class _History:
-    """The last ``n`` steps as the features need them (at rest at the start before step 0)."""
+    """The last ``n`` steps as the features need them (at rest at the start before step 0).
+
+    ``pose`` (n, 3), ``vel`` (n, 2), ``joy`` (n, 2) and ``plan`` (n, 10, 2),
+    oldest first: arrays shifted in place at each step (stacking ``n`` rows
+    anew at every step cost ~0.05 ms of a ~0.6 ms control step).
+    """
 
     def __init__(self, n: int) -> None:
         self.n = n
-        self.pose: deque[np.ndarray] = deque(maxlen=n)
-        self.vel: deque[np.ndarray] = deque(maxlen=n)
-        self.joy: deque[np.ndarray] = deque(maxlen=n)
-        self.plan: deque[np.ndarray] = deque(maxlen=n)
+        self.pose = np.zeros((n, 3))
+        self.vel = np.zeros((n, 2))
+        self.joy = np.zeros((n, 2))
+        self.plan = np.zeros((n, 0, 2))
+        self.started = False
         self.last_joy = np.zeros(2)
 
     def push(self, obs: Observation) -> None:
         pose = np.array(obs.pose, dtype=float)
-        if not self.pose:
-            for _ in range(self.n - 1):
-                self.pose.append(pose.copy())
-                self.vel.append(np.zeros(2))
-                self.joy.append(np.zeros(2))
-                self.plan.append(np.array(obs.plan, dtype=float))
-        elif self.pose:  # keep theta continuous, as the recorder unwraps it
-            prev = self.pose[-1][2]
+        plan = np.asarray(obs.plan, dtype=float)
+        if not self.started:
+            self.pose[:] = pose
+            self.vel[:] = 0.0
+            self.joy[:] = 0.0
+            self.plan = np.repeat(plan[None], self.n, axis=0)
+            self.started = True
+        else:  # keep theta continuous, as the recorder unwraps it
+            prev = self.pose[-1, 2]
             pose[2] = prev + (pose[2] - prev + math.pi) % (2 * math.pi) - math.pi
-        self.pose.append(pose)
-        self.vel.append(np.array(obs.velocity, dtype=float))
-        self.joy.append(self.last_joy.copy())
-        self.plan.append(np.array(obs.plan, dtype=float))
+            for a in (self.pose, self.vel, self.joy, self.plan):
+                a[:-1] = a[1:]
+        self.pose[-1] = pose
+        self.vel[-1] = obs.velocity
+        self.joy[-1] = self.last_joy
+        self.plan[-1] = plan
+
+    def batch(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``pose, vel, joy, plan`` with a leading batch axis of 1 (views, not copies)."""
+        return self.pose[None], self.vel[None], self.joy[None], self.plan[None]
 
 
 def _stop(reason: str) -> Command:
@@ -132,7 +144,31 @@ def _stop(reason: str) -> Command:
 
 
 def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    return all(np.isfinite(a).all() for a in arrays)
+
+
+class _StepInput:
+    """A control step's driver input, standardised and joined with the code in numpy, into one buffer.
+
+    The bits of ``norm_driver`` and ``torch.cat`` (elementwise float32 ``-`` and ``/`` round alike in numpy
+    and torch; tested), without three torch calls a step.
+    """
+
+    def __init__(self, model: Any, style: Any) -> None:
+        import torch
+
+        self.mu = model.drv_mu.numpy()
+        self.sd = model.drv_sd.numpy()
+        n = self.mu.shape[0]
+        self.buf = np.empty((1, n + style.shape[-1]), np.float32)
+        self.buf[:, n:] = style.numpy()
+        self.x = self.buf[:, :n]
+        self.tensor = torch.from_numpy(self.buf)
+
+    def __call__(self, x: np.ndarray) -> Any:
+        np.subtract(x, self.mu, out=self.x)
+        np.divide(self.x, self.sd, out=self.x)
+        return self.tensor
 
 
 class LordUser:
@@ -156,6 +192,7 @@ class LordUser:
         self.temperature = float(temperature)
         self._style = torch.from_numpy(self.code)[None]
         self._consts: Any = None  # Driver.constants of the code, made at the first step of an episode
+        self._step_in: _StepInput | None = None
         self.faults: list[tuple[int, str]] = []
         self.rng = np.random.default_rng(0)
         self._hist = _History(self.cfg.history)
@@ -175,20 +212,20 @@ class LordUser:
         h = self._hist
         h.push(obs)
         return F.driver_features(
-            np.stack(h.pose)[None], np.stack(h.vel)[None], np.stack(h.joy)[None], np.stack(h.plan)[None],
-            np.asarray(obs.preview, dtype=float)[None], np.asarray(obs.goal, dtype=float)[None],
+            *h.batch(), np.asarray(obs.preview, dtype=float)[None], np.asarray(obs.goal, dtype=float)[None],
         )
 
     def outputs(self, x: np.ndarray, style: Any = None) -> np.ndarray:
         """The head's raw outputs (B, 2, 2 + 3 M) for driver inputs (B, width) (``style_models.lord.head``)."""
         import torch
 
-        with torch.no_grad():
-            if style is None and len(x) == 1:  # a control step: the code's constants once per episode
+        if style is None and len(x) == 1:  # a control step: the code's constants once per episode
+            with torch.inference_mode():
                 if self._consts is None:
-                    self._consts = self.model.drive_constants(self._style)
-                xn = self.model.norm_driver(torch.from_numpy(x))
-                return self.model.driver.run(xn, self._consts).double().numpy()
+                    self._consts = self.model.drive_constants(self._style, frozen=True)
+                    self._step_in = _StepInput(self.model, self._consts[0])
+                return self.model.driver.run_joined(self._step_in(x), self._consts).numpy().astype(np.float64)
+        with torch.no_grad():
             s = self._style if style is None else style
             xt = torch.from_numpy(x)
             return self.model.drive(self.model.norm_driver(xt), s.expand(len(x), -1)).double().numpy()
@@ -245,9 +282,9 @@ class PaperUser(LordUser):
         h.push(obs)
         # dataset layout over frames k-X+2 .. k+1: frame j holds pose j, the plan seen at pose j-1
         # and the deflection of step j-1; the last frame's pose and deflection are masked
-        pose = np.stack([*list(h.pose)[1:], h.pose[-1]])
-        plan = np.stack(h.plan)
-        joy = np.stack([*list(h.joy)[1:], np.zeros(2)])
+        pose = np.concatenate([h.pose[1:], h.pose[-1:]])
+        plan = h.plan
+        joy = np.concatenate([h.joy[1:], np.zeros((1, 2))])
         w = F.paper_window(pose[None], plan[None], joy[None])
         m = self.model
         with torch.no_grad():

@@ -92,6 +92,35 @@ def test_driver_features_put_each_part_in_the_last_poses_frame_bit_for_bit():
     assert np.array_equal(now[:, 36], np.minimum(np.hypot(g[:, 0], g[:, 1]), 5.0).astype(np.float32))
 
 
+def test_the_loops_history_starts_at_rest_and_keeps_the_last_steps_in_order():
+    """``_History``: padded at rest at the start pose, then the last ``n`` steps, theta unwrapped."""
+    from style_models.lord.user import _History
+
+    n = 4
+    thetas = [3.0, 3.1, -3.1, -3.0, 3.12, -3.13]  # crosses +-pi three times
+    obs = [K.observation((1.0 + 0.1 * k, 4.0 + 0.01 * k, th), PATH, step=k, velocity=(0.1 * k, -0.2 * k))
+           for k, th in enumerate(thetas)]
+    h = _History(n)
+    h.push(obs[0])
+    assert np.array_equal(h.pose, np.repeat(np.array(obs[0].pose)[None], n, 0))
+    assert np.array_equal(h.vel, np.zeros((n, 2))) and np.array_equal(h.joy, np.zeros((n, 2)))
+    assert np.array_equal(h.plan, np.repeat(obs[0].plan[None], n, 0))
+    joys = [np.array([0.1 * k, -0.05 * k]) for k in range(1, len(obs))]
+    for o, j in zip(obs[1:], joys, strict=True):
+        h.last_joy = j
+        h.push(o)
+    last = range(len(obs) - n, len(obs))
+    assert np.array_equal(h.pose[:, :2], np.array([obs[k].pose[:2] for k in last]))
+    unwrapped = [2 * math.pi - 3.1, 2 * math.pi - 3.0, 3.12, 2 * math.pi - 3.13]
+    assert np.allclose(h.pose[:, 2], unwrapped, atol=1e-12)
+    assert np.all(np.abs(np.diff(h.pose[:, 2])) < math.pi)  # continuous
+    assert np.array_equal(h.vel, np.array([obs[k].velocity for k in last]))
+    assert np.array_equal(h.joy, np.array([joys[k - 1] for k in last]))  # the deflection chosen before
+    assert np.array_equal(h.plan, np.array([obs[k].plan for k in last]))
+    b = h.batch()
+    assert [a.shape for a in b] == [(1, n, 3), (1, n, 2), (1, n, 2), (1, n, 10, 2)]
+
+
 def test_paper_window_matches_the_dataset_windows(demos_dir):
     from style_models.demos import Demonstrations
 
@@ -151,6 +180,31 @@ def test_head_likelihood_holds_releases_censors_and_samples_what_it_scores():
     for floor in (2e-3, 2e-4):
         d = np.array([head.sample(only, prev[0], rng, M, sigma_min=floor) for _ in range(2000)])
         assert d[:, 0].std() == pytest.approx(floor, rel=0.1)
+
+
+def test_a_sampled_deflection_is_the_class_and_draw_its_four_numbers_say():
+    """``head.sample`` against the rule written out per axis: the class whose cumulative mass first
+    reaches the uniform draw (hold, release or a component), then that component's mean + T sigma z."""
+    from style_models.lord import head
+
+    M = 3
+    rs = np.random.default_rng(11)
+    for T in (1.0, 0.4):
+        for n in range(300):
+            out = rs.normal(size=(2, head.width(M))) * 3
+            prev = rs.uniform(-1, 1, 2)
+            seed = int(rs.integers(1 << 30))
+            got = head.sample(out, prev, np.random.default_rng(seed), M, T)
+            g = np.random.default_rng(seed)
+            r, z = g.random(2), g.standard_normal(2)
+            logits, mu, sigma = head.parts(out, M)
+            want = np.empty(2)
+            for a in range(2):
+                p = np.exp(logits[a] / T - (logits[a] / T).max())
+                cum = np.cumsum(p) / p.sum()
+                k = min(int(np.argmax(cum >= r[a])), M + 1)
+                want[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + T * sigma[a, k - 2] * z[a]
+            np.testing.assert_allclose(got, np.clip(want, -1, 1), rtol=0, atol=1e-12, err_msg=f"{T} {n}")
 
 
 # --------------------------------------------------------------------------- training
