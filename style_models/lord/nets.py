@@ -110,9 +110,10 @@ class Driver(nn.Module):
         A user whose code stays fixed computes them once per episode
         (``LordUser``): a control step is mostly per-call overhead at batch 1.
         ``frozen``: the weights detached from autograd (the same storage, so
-        the same bits): a batch-1 call on the parameters themselves spends
-        ~0.08 ms of its ~0.24 in autograd's bookkeeping even under ``no_grad``
-        (bench/lord.py). Training takes the parameters (``frozen`` False).
+        the same bits): a batch-1 call on the parameters themselves is
+        1.15-1.5x slower, autograd's bookkeeping even under ``no_grad``
+        (bench/lord.py, ad-hoc timings). Training takes the parameters
+        (``frozen`` False).
         """
         linears = [self.inp, *(layer.lin for layer in self.layers), self.head]
         weights = [(m.weight, m.bias) for m in linears]
