@@ -111,7 +111,7 @@ class Driver(nn.Module):
         (``LordUser``): a control step is mostly per-call overhead at batch 1.
         ``frozen``: the weights detached from autograd (the same storage, so
         the same bits): a batch-1 call on the parameters themselves is
-        1.15-1.5x slower, autograd's bookkeeping even under ``no_grad``
+        1.07-1.5x slower, autograd's bookkeeping even under ``no_grad``
         (bench/lord.py, ad-hoc timings). Training takes the parameters
         (``frozen`` False).
         """
