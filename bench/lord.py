@@ -59,6 +59,15 @@ def inference(model_dir: str | None, n: int) -> dict:
     planner.reset(K.scenario(), np.random.default_rng(0))
     it = iter(obs * 3)
     out["planner_act_ms"] = 1e3 * _time(lambda: planner.act(next(it)), n)
+    # the lidar clearance input of a model with clearance: true, on a 180-ray scan that sees a wall ahead
+    import dataclasses
+
+    from style_models.base import clearance
+
+    angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
+    wall = np.where(np.abs(angles) < 0.6, 1.5 / np.maximum(np.cos(angles), 1e-3), 8.0)
+    seen = dataclasses.replace(obs[0], scan=wall, scan_angles=angles)
+    out["clearance_ms"] = 1e3 * _time(lambda: clearance(seen), n)
     for threads in (1, os.cpu_count() or 1):
         torch.set_num_threads(threads)
         user = LordUser(model, card, person_code(model, card, person, "bench"))
@@ -172,6 +181,7 @@ def main() -> int:
         f"{inf[f'driver_on_params_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 64, per step | {inf['driver_batch64_ms_per_step_threads1']:.4f} ms | "
         f"{inf[f'driver_batch64_ms_per_step_threads{c}']:.4f} ms |",
+        f"| lidar clearance input (`clearance: true` models only; 180 rays) | {inf['clearance_ms']:.3f} ms | |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
         "",
         f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 (the code's "

@@ -97,6 +97,56 @@ def lookahead_point(obs: Observation, distance: float) -> np.ndarray:
     return np.asarray(pts[-1], dtype=float)
 
 
+def _hits(obs: Observation) -> tuple[np.ndarray, np.ndarray] | None:
+    """The lidar's hit points in the chair frame (origin: the pose point), or ``None`` without a scan."""
+    if obs.scan is None or len(obs.scan) == 0:
+        return None
+    a = obs.scan_angles
+    r = obs.scan
+    ox, oy = (float(v) for v in obs.scan_origin) if obs.scan_origin is not None else (0.0, 0.0)
+    return ox + r * np.cos(a), oy + r * np.sin(a)
+
+
+def free_ahead(obs: Observation, half_width: float, front: float) -> float | None:
+    """Free distance [m] ahead of the chair's front in its corridor (``|y| < half_width``).
+
+    ``None`` when there is no scan or nothing of it lies in the corridor ahead.
+    What :meth:`BaseController.obstacle_scale` slows and waits on.
+    """
+    hits = _hits(obs)
+    if hits is None:
+        return None
+    fx, fy = hits
+    ahead = (fx > 0) & (np.abs(fy) < half_width)
+    if not ahead.any():
+        return None
+    return float(fx[ahead].min()) - front
+
+
+#: Clearances are clipped here [m]: beyond it nothing changes how a person drives.
+CLEARANCE_MAX = 3.0
+
+
+def clearance(obs: Observation) -> np.ndarray:
+    """What the user sees of the obstacles, as two numbers [m], each clipped to ``[0, CLEARANCE_MAX]``.
+
+    The free distance ahead in the chair's corridor (half the chair's width
+    plus 5 cm each side, from its front: what the synthetic persons slow and
+    wait on) and the nearest lidar hit in any direction, from the pose point
+    less half the chair's width. No scan, or nothing ahead: ``CLEARANCE_MAX``. The
+    recorder keeps it per frame (``style_models.demos``, field
+    ``clearance``) and a LORD driver with ``clearance: true`` reads it.
+    """
+    prof = obs.profile
+    free = free_ahead(obs, 0.5 * prof.width + 0.05, prof.front_overhang)
+    hits = _hits(obs)
+    near = CLEARANCE_MAX
+    if hits is not None:
+        near = float(np.min(np.hypot(*hits))) - prof.inscribed_radius
+    out = np.array([CLEARANCE_MAX if free is None else free, near], dtype=float)
+    return np.clip(out, 0.0, CLEARANCE_MAX)
+
+
 def to_chair_frame(pose: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     """A world point expressed in the chair frame (x forward, y left) [m]."""
     dx, dy = float(p[0]) - float(pose[0]), float(p[1]) - float(pose[1])
@@ -163,17 +213,9 @@ class BaseController:
         slowing over the last :data:`PARK_SPAN` only.
         """
         c = self.config
-        if obs.scan is None or len(obs.scan) == 0:
+        free = free_ahead(obs, self._half_width, self._front)
+        if free is None:
             return 1.0
-        a = obs.scan_angles
-        r = obs.scan
-        ox, oy = (float(v) for v in obs.scan_origin) if obs.scan_origin is not None else (0.0, 0.0)
-        fx = ox + r * np.cos(a)  # hit points in the chair frame (origin: the pose point)
-        fy = oy + r * np.sin(a)
-        ahead = (fx > 0) & (np.abs(fy) < self._half_width)
-        if not ahead.any():
-            return 1.0
-        free = float(fx[ahead].min()) - self._front
         if parking:  # slow only over the last PARK_SPAN: no crawl into the goal
             stop = min(c.stop_distance, c.park_stop)
             span = PARK_SPAN

@@ -18,6 +18,12 @@ joystick   (F, 2)       the deflection ``(forward, left)`` in [-1, 1] chosen at
                         step ``k-1``; frame 0: ``(0, 0)``
 command    (F, 2)       that deflection as ``v`` [m/s], ``omega`` [rad/s]
 velocity   (F, 2)       executed ``v, omega`` measured at ``t_k``
+clearance  (F, 2)       optional: what the lidar showed with the plan, same
+                        timing as plan: the free distance ahead in the
+                        chair's corridor and the nearest hit in any
+                        direction [m], both clipped at 3 m
+                        (``style_models.base.clearance``); absent in
+                        datasets recorded before it and in imported ones
 ========== ============ =====================================================
 
 Per episode: the goal pose (3,), the label (the person or style), the scene
@@ -65,6 +71,13 @@ FRAME_FIELDS: dict[str, tuple[int, ...]] = {
     "command": (2,),
     "velocity": (2,),
 }
+#: Per-frame arrays a dataset may hold (all its episodes, or none of them).
+OPTIONAL_FIELDS: dict[str, tuple[int, ...]] = {"clearance": (2,)}
+
+
+def frame_fields_of(arrays: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The frame fields (and their trailing shapes) present in ``arrays``."""
+    return {**FRAME_FIELDS, **{k: v for k, v in OPTIONAL_FIELDS.items() if k in arrays}}
 
 
 @dataclass
@@ -82,6 +95,7 @@ class Episode:
         end_reason: ``goal`` (came to rest at the goal), or the episode's end
             reason (``collision``, ``stuck``, ``time_limit``, ``error``).
         meta: anything else worth keeping (drawn parameters, source file).
+        clearance: optional (F, 2) frame array (see the module docstring), or ``None``.
     """
 
     t: np.ndarray
@@ -99,6 +113,11 @@ class Episode:
     seed: int = 0
     end_reason: str = "goal"
     meta: dict[str, Any] = field(default_factory=dict)
+    clearance: np.ndarray | None = None
+
+    def frame_fields(self) -> dict[str, tuple[int, ...]]:
+        """The frame fields this episode holds, with their trailing shapes."""
+        return {**FRAME_FIELDS, **{k: v for k, v in OPTIONAL_FIELDS.items() if getattr(self, k) is not None}}
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -108,7 +127,7 @@ class Episode:
         n = len(self)
         if n < 1:
             raise DataError(f"{where}: an episode needs at least one frame, got 0")
-        for name, tail in FRAME_FIELDS.items():
+        for name, tail in self.frame_fields().items():
             a = np.asarray(getattr(self, name))
             if a.shape != (n, *tail):
                 raise DataError(
@@ -187,9 +206,12 @@ class Demonstrations:
             raise DataError("a dataset needs at least one episode, got none")
         for i, e in enumerate(episodes):
             e.check(f"episode {i} ({e.label}, {e.scene})")
+        # an optional field is kept when every episode has it
+        names = [*FRAME_FIELDS,
+                 *(k for k in OPTIONAL_FIELDS if all(getattr(e, k) is not None for e in episodes))]
         arrays = {
             name: np.concatenate([np.asarray(getattr(e, name), dtype=float) for e in episodes])
-            for name in FRAME_FIELDS
+            for name in names
         }
         offsets = np.concatenate([[0], np.cumsum([len(e) for e in episodes])])
         ep = {
@@ -268,7 +290,7 @@ class Demonstrations:
         i %= len(self)
         a, b = int(self.offsets[i]), int(self.offsets[i + 1])
         return Episode(
-            **{name: self.arrays[name][a:b] for name in FRAME_FIELDS},
+            **{name: self.arrays[name][a:b] for name in frame_fields_of(self.arrays)},
             goal=self.goal[i],
             label=str(self.label[i]),
             scene=str(self.scene[i]),
@@ -410,7 +432,8 @@ class Demonstrations:
             schema = str(z["schema"])
             if schema != SCHEMA:
                 raise DataError(f"{file}: schema {schema!r} is not {SCHEMA!r}")
-            arrays = {k: z[f"frame_{k}"] for k in FRAME_FIELDS}
+            names = [*FRAME_FIELDS, *(k for k in OPTIONAL_FIELDS if f"frame_{k}" in z.files)]
+            arrays = {k: z[f"frame_{k}"] for k in names}
             offsets = z["offsets"]
             ep = {
                 k: z[f"episode_{k}"]
@@ -419,7 +442,7 @@ class Demonstrations:
             meta = [json.loads(s) for s in z["episode_meta"].tolist()]
             dt = float(z["dt"])
         n = int(offsets[-1]) if offsets.size else -1
-        for k, tail in FRAME_FIELDS.items():
+        for k, tail in frame_fields_of(arrays).items():
             if arrays[k].shape != (n, *tail):
                 raise DataError(f"{file}: field frame_{k} has shape {arrays[k].shape}, expected {(n, *tail)}")
         info: dict[str, Any] = {}

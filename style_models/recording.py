@@ -33,6 +33,7 @@ from harness.errors import ConfigError, DataError
 from harness.scenario import Scenario, load_scenario
 from harness.seeding import stable_hash
 from harness.types import Command, Observation, wrap_angle
+from style_models.base import clearance as seen_clearance
 from style_models.demos import Demonstrations, Episode
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -277,11 +278,11 @@ def _held_out(n: int, k: int) -> list[int]:
 
 
 class RecordingUser:
-    """Wraps a user; keeps, per step, what it saw (plan, preview) and its deflection."""
+    """Wraps a user; keeps, per step, what it saw (plan, preview, clearance) and its deflection."""
 
     def __init__(self, user: Any) -> None:
         self.user = user
-        self.rows: list[tuple[np.ndarray, np.ndarray, float, float]] = []
+        self.rows: list[tuple[Any, ...]] = []
 
     def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
         """Forward, and start a new record."""
@@ -289,7 +290,7 @@ class RecordingUser:
         self.user.reset(scenario, rng)
 
     def act(self, obs: Observation) -> Command:
-        """Forward, and keep the plan, preview and deflection of this step."""
+        """Forward, and keep the plan, preview, clearance and deflection of this step."""
         cmd = self.user.act(obs)
         info = cmd.info or {}
         prof = obs.profile
@@ -298,7 +299,8 @@ class RecordingUser:
         if jx is None or jy is None:  # a user without a stick: express the command as one
             jx, jy = command_to_joystick(cmd.v, cmd.omega, prof.v_max, prof.v_min, prof.omega_max)
         self.rows.append(
-            (np.array(obs.plan, dtype=float), np.array(obs.preview, dtype=float), float(jx), float(jy))
+            (np.array(obs.plan, dtype=float), np.array(obs.preview, dtype=float), float(jx), float(jy),
+             seen_clearance(obs))
         )
         return cmd
 
@@ -313,7 +315,7 @@ def command_to_joystick(
 
 def episode_from_log(
     log: Any,
-    rows: Sequence[tuple[np.ndarray, np.ndarray, float, float]],
+    rows: Sequence[tuple[Any, ...]],
     *,
     goal: np.ndarray,
     tolerance: float,
@@ -337,6 +339,8 @@ def episode_from_log(
     pose[:, 2] = np.unwrap(pose[:, 2])
     plans = np.stack([r[0] for r in rows[:n]])
     previews = np.stack([r[1] for r in rows[:n]])
+    # rows of (plan, preview, jx, jy[, clearance]): a user recorded without clearance keeps none
+    clear = np.stack([r[4] for r in rows[:n]]) if all(len(r) > 4 for r in rows[:n]) else None
     joy = np.array([(r[2], r[3]) for r in rows[:n]])
     cmd = np.asarray(log.user_cmd[:n], dtype=float)
     vel = np.asarray(log.velocity[:n], dtype=float)
@@ -349,6 +353,7 @@ def episode_from_log(
         pose=pose,
         plan=np.concatenate([plans[:1], plans]),
         preview=np.concatenate([previews[:1], previews]),
+        clearance=None if clear is None else np.concatenate([clear[:1], clear]),
         joystick=np.concatenate([np.zeros((1, 2)), joy]),
         command=np.concatenate([np.zeros((1, 2)), cmd]),
         velocity=vel,
@@ -383,7 +388,7 @@ def trim_rest(ep: Episode, *, tolerance: float, rest_tail: float, dt: float) -> 
     last = int(moving[-1]) + 1 if moving.size else 1  # first frame of the final rest
     if last < len(ep):
         k = min(len(ep) - 1, last + int(round(rest_tail / dt)))
-        for name in ("t", "pose", "plan", "preview", "joystick", "command", "velocity"):
+        for name in ep.frame_fields():
             setattr(ep, name, getattr(ep, name)[: k + 1])
         if d[last] <= tolerance:
             ep.end_reason = "goal"

@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from harness.errors import ConfigError
-from style_models.demos import FRAME_FIELDS, PLAN_POINTS, Demonstrations
+from style_models.demos import PLAN_POINTS, Demonstrations, frame_fields_of
 
 Form = Literal["paper", "canonical"]
 FEATURES = {"paper": 3 + 2 * PLAN_POINTS, "canonical": 4 + 2 * PLAN_POINTS}
@@ -116,13 +116,14 @@ class Windows:
         d = self.demos
         X, P = self.length, self.pad
         lengths = d.lengths()
-        parts: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_FIELDS}
+        fields = frame_fields_of(d.arrays)
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in fields}
         starts, eps = [], []
         row = 0
         for e in episodes.tolist():
             a, b = int(d.offsets[e]), int(d.offsets[e + 1])
             F = int(lengths[e])
-            for k in FRAME_FIELDS:
+            for k in fields:
                 src = d.arrays[k][a:b]
                 if P:
                     rest = np.repeat(src[:1], P, axis=0)
@@ -140,7 +141,7 @@ class Windows:
             eps.append(np.full(ends.shape, e, dtype=np.int64))
             row += total
         self.frames = {
-            k: (np.concatenate(v) if v else np.zeros((0, *FRAME_FIELDS[k]))) for k, v in parts.items()
+            k: (np.concatenate(v) if v else np.zeros((0, *fields[k]))) for k, v in parts.items()
         }
         self.starts = np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, np.int64)
         self.episode = np.concatenate(eps) if eps else np.zeros(0, np.int64)

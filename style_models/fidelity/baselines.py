@@ -47,9 +47,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from harness.errors import ConfigError, DataError
 from harness.scenario import Scenario
 from harness.types import Command, Observation
+from style_models.base import clearance as seen_clearance
 from style_models.demos import Demonstrations
 from style_models.lord import head
-from style_models.lord.features import NOW, ROW
+from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
 from style_models.lord.user import _History
@@ -64,23 +65,24 @@ ENC_FEATURES = 28
 
 
 def driver_samples(
-    demos: Demonstrations, history: int, persons: list[str] | None = None, split: str | None = None
+    demos: Demonstrations, history: int, persons: list[str] | None = None, split: str | None = None,
+    clearance: bool = False,
 ) -> dict[str, np.ndarray]:
     """Inputs ``x``, previous and target deflections, person index ``y`` and episode of every step.
 
     The LORD driver's samples (``style_models.lord.features.driver_samples``)
-    with the person and episode of each.
+    with the person and episode of each; ``clearance``: with the lidar input too.
     """
     w = demos.windows(history + 1, 1, form="paper", pad=history, split=split, labels=persons)
     if len(w) == 0:
         return {
-            "x": np.zeros((0, history * ROW + NOW), np.float32),
+            "x": np.zeros((0, driver_width(history, clearance)), np.float32),
             "prev": np.zeros((0, 2), np.float32),
             "target": np.zeros((0, 2), np.float32),
             "y": np.zeros(0, int),
             "episode": np.zeros(0, int),
         }
-    x, prev, target = lord_driver_samples(w)
+    x, prev, target = lord_driver_samples(w, clearance=clearance)
     return {"x": x, "prev": prev, "target": target, "y": w.y, "episode": w.episode}
 
 
@@ -149,7 +151,7 @@ def _nets() -> Any:
 
         def __init__(self, kind: str, cfg: dict[str, Any], n_persons: int) -> None:
             super().__init__()
-            width = cfg["history"] * ROW + NOW
+            width = driver_width(cfg["history"], cfg.get("clearance", False))
             cond = n_persons if kind == "bc" else cfg["latent"]
             self.driver = Driver(width, cond, cfg["hidden"], cfg["layers"], cfg["components"])
             self.register_buffer("x_mu", torch.zeros(width))
@@ -185,6 +187,8 @@ def baseline_config(lord_config: dict[str, Any], **kw: Any) -> dict[str, Any]:
         "enc_hidden": int(g("gen_hidden", 256)),
         "beta": 0.05,
     }
+    if g("clearance", False):  # only then: a baseline trained before the field existed is reused as it was
+        cfg["clearance"] = True
     cfg.update(kw)
     return cfg
 
@@ -223,7 +227,7 @@ def train_baseline(
     t0 = time.perf_counter()
     torch.manual_seed(cfg["seed"])
     gen = torch.Generator().manual_seed(cfg["seed"])
-    s = driver_samples(demos, cfg["history"], persons, "train")
+    s = driver_samples(demos, cfg["history"], persons, "train", cfg.get("clearance", False))
     if len(s["x"]) == 0:
         raise DataError(f"no train samples for persons {persons} in the dataset")
     model = _nets()(kind, cfg, len(persons))
@@ -372,7 +376,7 @@ def conditioning(
                     value=person,
                 )
             return eye[persons.index(person)]
-        s = driver_samples(demos, cfg["history"])
+        s = driver_samples(demos, cfg["history"], clearance=cfg.get("clearance", False))
         if len(s["x"]) == 0:
             raise DataError("no driver samples in the demonstrations")
         with torch.no_grad():
@@ -492,6 +496,7 @@ class BaselineUser:
             *h.batch(),
             np.asarray(obs.preview, float)[None],
             np.asarray(obs.goal, float)[None],
+            seen_clearance(obs)[None] if self.cfg.get("clearance", False) else None,
         )
         with torch.inference_mode():
             xn = (torch.from_numpy(x) - self.model.x_mu) / self.model.x_sd

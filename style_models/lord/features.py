@@ -9,7 +9,11 @@ known pose ``pose_k``), from ``H`` history rows ``j = k-H+1 .. k``:
   screen when the command of step ``j`` was chosen): 12 numbers;
 * now: the 10 plan waypoints and the 8 preview waypoints of ``pose_k``
   (36 numbers), the goal distance (clipped at 5 m), bearing and relative
-  heading as ``cos, sin`` (5 numbers).
+  heading as ``cos, sin`` (5 numbers);
+* with ``clearance`` (a model whose config has ``clearance: true``): what
+  the lidar shows at ``pose_k``, the free distance ahead in the chair's
+  corridor and the nearest hit (``style_models.base.clearance``), 2 numbers
+  between the preview and the goal.
 
 Before the episode's first step the rows are the chair at rest at its start
 pose with the first plan (as ``style_models.windows`` pads).
@@ -28,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.errors import DataError
 from style_models.windows import to_frame
 
 ROW = 12
@@ -38,11 +43,13 @@ SPEED_COLS = (4, 5)
 JOY_COLS = (6, 7)
 #: Column of a driver input holding the goal distance (clipped at 5 m), counted from the end.
 GOAL_DISTANCE_COL = -5
+#: Numbers of the lidar clearance input (``style_models.base.clearance``).
+CLEARANCE = 2
 
 
-def driver_width(history: int) -> int:
-    """Length of a driver input vector for ``history`` rows."""
-    return history * ROW + NOW
+def driver_width(history: int, clearance: bool = False) -> int:
+    """Length of a driver input vector for ``history`` rows (with the clearance input or not)."""
+    return history * ROW + NOW + (CLEARANCE if clearance else 0)
 
 
 def driver_features(
@@ -52,6 +59,7 @@ def driver_features(
     plan: np.ndarray,
     preview: np.ndarray,
     goal: np.ndarray,
+    clearance: np.ndarray | None = None,
 ) -> np.ndarray:
     """Driver inputs from ``B`` histories of ``H`` rows (see the module docstring).
 
@@ -62,9 +70,10 @@ def driver_features(
         plan: (B, H, 10, 2) plan seen at each pose, world frame [m].
         preview: (B, 8, 2) preview seen at the current pose [m].
         goal: (B, 3) goal pose.
+        clearance: (B, 2) lidar clearance seen at the current pose, or ``None`` (no such input).
 
     Returns:
-        (B, H * 12 + 41) float32.
+        (B, H * 12 + 41) float32, ``+ 2`` with ``clearance``.
     """
     B, H = pose.shape[:2]
     anchor = pose[:, -1]
@@ -84,16 +93,23 @@ def driver_features(
     bearing = np.arctan2(g[:, 1], g[:, 0])
     gh = goal[:, 2] - anchor[:, 2]
     now = np.stack([np.minimum(dist, 5.0), np.cos(bearing), np.sin(bearing), np.cos(gh), np.sin(gh)], axis=1)
-    return np.concatenate([rows, now_plan, now_prev, now], axis=1).astype(np.float32)
+    parts = [rows, now_plan, now_prev, now] if clearance is None else [rows, now_plan, now_prev, clearance, now]
+    return np.concatenate(parts, axis=1).astype(np.float32)
 
 
-def driver_samples(windows: object, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def driver_samples(
+    windows: object, idx: np.ndarray | None = None, clearance: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inputs, previous deflections and targets from padded windows of ``H + 1`` frames.
 
     Args:
         windows: a :class:`style_models.windows.Windows` with ``length = H + 1``
             and ``pad = H`` (any form: only its padded frames are read).
         idx: windows to take (default all).
+        clearance: with the lidar clearance input (the dataset must hold its ``clearance`` field).
+
+    Raises:
+        DataError: ``clearance`` asked of a dataset recorded without it.
 
     Returns:
         ``x`` (n, width) float32, ``prev`` (n, 2) the deflection of step
@@ -105,6 +121,15 @@ def driver_samples(windows: object, idx: np.ndarray | None = None) -> tuple[np.n
     ix = w.starts[idx][:, None] + np.arange(L)[None, :]  # type: ignore[attr-defined]
     f = w.frames  # type: ignore[attr-defined]
     goal = w.demos.goal[w.episode[idx]]  # type: ignore[attr-defined]
+    clear = None
+    if clearance:
+        if "clearance" not in f:
+            raise DataError(
+                "the demonstrations have no 'clearance' field (recorded before it, or imported): a "
+                "driver with clearance: true needs it to train or to fit a code; record them again "
+                "(sctest demos generate) or use a model with clearance: false"
+            )
+        clear = f["clearance"][ix[:, -1]]
     x = driver_features(
         f["pose"][ix[:, :-1]],
         f["velocity"][ix[:, :-1]],
@@ -112,6 +137,7 @@ def driver_samples(windows: object, idx: np.ndarray | None = None) -> tuple[np.n
         f["plan"][ix[:, 1:]],
         f["preview"][ix[:, -1]],
         goal,
+        clear,
     )
     return x, f["joystick"][ix[:, -2]].astype(np.float32), f["joystick"][ix[:, -1]].astype(np.float32)
 

@@ -84,7 +84,7 @@ class Data:
         self.wy = torch.from_numpy(w.y)
         self.w_episode = w.episode
         dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
-        x, prev, target = driver_samples(dw)
+        x, prev, target = driver_samples(dw, clearance=cfg.clearance)
         self.x = torch.from_numpy(x)
         self.prev = torch.from_numpy(prev)
         self.target = torch.from_numpy(target)

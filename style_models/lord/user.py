@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from harness.errors import ConfigError, DataError
 from harness.scenario import Scenario
 from harness.types import Command, Observation
+from style_models.base import clearance
 from style_models.lord import features as F
 from style_models.lord import head
 
@@ -213,6 +214,7 @@ class LordUser:
         h.push(obs)
         return F.driver_features(
             *h.batch(), np.asarray(obs.preview, dtype=float)[None], np.asarray(obs.goal, dtype=float)[None],
+            clearance(obs)[None] if self.cfg.clearance else None,
         )
 
     def outputs(self, x: np.ndarray, style: Any = None) -> np.ndarray:
@@ -353,7 +355,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     if method == "encoder":
         return pooled.numpy().copy()
     dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
-    x, prev, target = driver_samples(dw)
+    x, prev, target = driver_samples(dw, clearance=cfg.clearance)
     xs = model.norm_driver(torch.from_numpy(x))
     tt, pt = torch.from_numpy(target), torch.from_numpy(prev)
     g = torch.Generator().manual_seed(seed)

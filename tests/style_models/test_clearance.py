@@ -1,0 +1,147 @@
+"""The lidar clearance: what the synthetic persons wait on, recorded per frame, and a LORD driver input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import sm_kinematic as K
+from harness.errors import DataError
+from style_models.base import CLEARANCE_MAX, BaseConfig, BaseController, clearance
+from style_models.demos import Demonstrations
+
+torch = pytest.importorskip("torch")
+
+PATH = K.straight(14.0)
+
+
+def scan_of(points, n=360):
+    """A scan (ranges, angles) from the pose point that hits the chair-frame ``points`` and nothing else."""
+    angles = np.linspace(-math.pi, math.pi, n, endpoint=False)
+    r = np.full(n, 8.0)
+    for x, y in points:
+        i = int(np.argmin(np.abs(np.angle(np.exp(1j * (angles - math.atan2(y, x)))))))
+        r[i] = min(r[i], math.hypot(x, y))
+    return r, angles
+
+
+def observe(points, **kw):
+    o = K.observation((1.0, 4.0, 0.0), PATH, velocity=(0.4, 0.0), **kw)
+    r, a = scan_of(points)
+    return dataclasses.replace(o, scan=r, scan_angles=a, scan_origin=np.zeros(2))
+
+
+def test_clearance_is_the_free_distance_the_synthetic_person_waits_on():
+    prof = K.ChairProfile()
+    front = prof.front_overhang
+    ahead = observe([(front + 1.0, 0.0)])
+    c = clearance(ahead)
+    assert c[0] == pytest.approx(1.0, abs=0.02)  # from the chair's front
+    assert c[1] == pytest.approx(front + 1.0 - 0.5 * prof.width, abs=0.02)  # nearest hit, less half the width
+    # a post beside the corridor: nothing ahead, but it is the nearest thing
+    beside = observe([(0.3, 0.5 * prof.width + 0.2)])
+    b = clearance(beside)
+    assert b[0] == CLEARANCE_MAX
+    assert b[1] == pytest.approx(math.hypot(0.3, 0.5 * prof.width + 0.2) - 0.5 * prof.width, abs=0.02)
+    # far or no scan: clipped
+    assert clearance(K.observation((1.0, 4.0, 0.0), PATH)).tolist() == [CLEARANCE_MAX, CLEARANCE_MAX]
+    # it is the distance the base controller slows on: waits (scale 0) below stop_distance, full speed past
+    # slow_distance, with the corridor the controller takes from the chair
+    cfg = BaseConfig()
+    ctrl = BaseController(cfg)
+    ctrl.reset(prof)
+    for free, scale in ((0.1, 0.0), (0.7, (0.7 - cfg.stop_distance) / (cfg.slow_distance - cfg.stop_distance)),
+                        (2.0, 1.0)):
+        o = observe([(front + free, 0.0)])
+        assert clearance(o)[0] == pytest.approx(free, abs=0.02)
+        assert ctrl.obstacle_scale(o) == pytest.approx(scale, abs=0.05)
+    assert ctrl.obstacle_scale(beside) == 1.0
+
+
+@pytest.fixture(scope="module")
+def cluttered(tmp_path_factory):
+    """Two persons on four short cluttered-room scenes (one held out), recorded in pybullet (seconds)."""
+    from style_models.recording import draw_scenes, generate
+
+    scenes = draw_scenes(["cluttered_room"], 4, seed=0, n_test=1, nominal=False, distance=(3.0, 5.0))
+    demos = generate(["synthetic:person=steady", "synthetic:person=weaver"], scenes, seed=0)
+    out = tmp_path_factory.mktemp("clutter")
+    demos.save(out)
+    return out, scenes
+
+
+def test_a_recorded_frame_holds_the_clearance_seen_with_its_plan(cluttered):
+    d = Demonstrations.load(cluttered[0])
+    c = d.arrays["clearance"]
+    assert c.shape == (d.n_frames, 2)
+    assert np.all((c >= 0) & (c <= CLEARANCE_MAX))
+    assert c[:, 0].min() < 1.0  # something was near ahead at some point (the room is cluttered)
+    # the same timing as the plan: frame 0 repeats frame 1 (both seen at the start pose)
+    for e in d.episodes():
+        np.testing.assert_array_equal(e.clearance[0], e.clearance[1])
+        np.testing.assert_array_equal(e.plan[0], e.plan[1])
+    # kept through select and windows (padded like the plan), and in the content hash
+    sub = d.select(d.label == "weaver")
+    assert "clearance" in sub.arrays
+    w = sub.windows(5, 1, pad=4)
+    np.testing.assert_array_equal(w.frames["clearance"][:4], np.repeat(sub.episode(0).clearance[:1], 4, 0))
+    bare = Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
+                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
+                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt)
+    assert bare.content_hash() != d.content_hash()
+    assert bare.episode(0).clearance is None
+    # a dataset without it (recorded before it, or imported) still loads and windows
+    assert len(bare.windows(5, 1, pad=4)) == len(d.windows(5, 1, pad=4))
+
+
+def test_a_clearance_driver_sees_in_the_loop_what_it_trained_on(cluttered, tmp_path, monkeypatch):
+    """The loop's driver input, clearance included, is bit for bit the training sample of that step."""
+    from style_models.lord import features as F
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+    from style_models.lord.user import LordUser
+    from style_models.recording import generate
+
+    demos_dir, scenes = cluttered
+    cfg = LordConfig.tiny(clearance=True, stage1_epochs=2, stage2_epochs=2, driver_epochs=2)
+    train(demos_dir, tmp_path / "m", cfg, stream=None)
+    seen = []
+    features = LordUser.features
+
+    def keep(self, obs):
+        x = features(self, obs)
+        seen.append(x[0].copy())
+        return x
+
+    monkeypatch.setattr(LordUser, "features", keep)
+    rec = generate([("lord:weaver", {"model": str(tmp_path / "m")})], scenes[:1], seed=3)
+    ep = rec.episode(0)
+    w = rec.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
+    x, _, _ = F.driver_samples(w, clearance=True)
+    assert x.shape[1] == F.driver_width(cfg.history, True) == len(seen[0])
+    n = len(ep) - 1  # steps the dataset kept (the rest at the end is trimmed)
+    np.testing.assert_array_equal(x[:n], np.stack(seen[:n]))
+    cols = x[:n, -F.CLEARANCE + F.GOAL_DISTANCE_COL: F.GOAL_DISTANCE_COL]
+    np.testing.assert_array_equal(cols, ep.clearance[1 : n + 1].astype(np.float32))
+    assert cols[:, 0].min() < CLEARANCE_MAX  # it saw something ahead
+
+
+def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered, tmp_path):
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+
+    d = Demonstrations.load(cluttered[0])
+    bare = Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
+                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
+                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
+                          info=d.info)
+    bare.save(tmp_path / "bare")
+    with pytest.raises(DataError, match="no 'clearance' field.*record them again"):
+        train(tmp_path / "bare", tmp_path / "m", LordConfig.tiny(clearance=True), stream=None)
+    # without the input the same data trains
+    card = train(tmp_path / "bare", tmp_path / "m2", LordConfig.tiny(stage1_epochs=1, stage2_epochs=1,
+                                                                      driver_epochs=1), stream=None)
+    assert card["persons"]
