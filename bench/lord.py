@@ -181,7 +181,8 @@ def main() -> int:
         f"{inf[f'driver_on_params_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 64, per step | {inf['driver_batch64_ms_per_step_threads1']:.4f} ms | "
         f"{inf[f'driver_batch64_ms_per_step_threads{c}']:.4f} ms |",
-        f"| lidar clearance input (`clearance: true` models only; 180 rays) | {inf['clearance_ms']:.3f} ms | |",
+        f"| lidar clearance input (`clearance: true` models only; 180 rays) | {inf['clearance_ms']:.3f} ms "
+        "| |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
         "",
         f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 (the code's "

@@ -232,6 +232,8 @@ class Demonstrations:
         ``where`` names the parts in errors (their directories). The first
         part's ``info`` is kept, with the union of the parts' scenes
         (``scenes_detail``, by id) and ``merged_from``.
+        An optional frame field (``clearance``) is kept only when every part
+        holds it.
 
         Raises:
             DataError: parts at different control periods, sharing a label,

@@ -3,6 +3,9 @@
     python -m style_models.lord.pretrained                     # record the persons if missing, then train
     python -m style_models.lord.pretrained --seed 1 --out runs/lord-s1   # the second training seed
     python -m style_models.lord.pretrained --no-population --out runs/six   # the six persons alone
+    python -m style_models.lord.pretrained --clearance --demos data/lord-persons-c \
+        --population data/lord-population-c --training data/lord-training-c --out runs/clear-s0
+                                                               # the driver sees the lidar too
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
 out; seed 1) into ``data/lord-persons``, and the thirteen persons of the
@@ -90,6 +93,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="recording and closed-loop worker processes (default: all cores; the numbers do not "
                    "depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
+    p.add_argument("--clearance", action="store_true",
+                   help="the driver also sees the lidar clearance (clearance: true; needs data recorded "
+                   "since session 11, e.g. new --demos/--population/--training directories; not the shipped "
+                   "recipe: a new person's code then needs demonstrations with clearance too, which imported "
+                   "recordings lack; docs/style-model.md, 'Seeing the obstacles')")
     args = p.parse_args(argv)
     import torch
 
@@ -110,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
 
     demos = parts[0][0] if len(parts) == 1 else merge(Path(args.training), [d for d, _ in parts])
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
-                "seed": args.seed}
+                "seed": args.seed, **({"clearance": True} if args.clearance else {})}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 import sm_kinematic as K
+
 from harness.errors import DataError
 from style_models.base import CLEARANCE_MAX, BaseConfig, BaseController, clearance
 from style_models.demos import Demonstrations
@@ -53,8 +53,8 @@ def test_clearance_is_the_free_distance_the_synthetic_person_waits_on():
     cfg = BaseConfig()
     ctrl = BaseController(cfg)
     ctrl.reset(prof)
-    for free, scale in ((0.1, 0.0), (0.7, (0.7 - cfg.stop_distance) / (cfg.slow_distance - cfg.stop_distance)),
-                        (2.0, 1.0)):
+    mid = (0.7 - cfg.stop_distance) / (cfg.slow_distance - cfg.stop_distance)
+    for free, scale in ((0.1, 0.0), (0.7, mid), (2.0, 1.0)):
         o = observe([(front + free, 0.0)])
         assert clearance(o)[0] == pytest.approx(free, abs=0.02)
         assert ctrl.obstacle_scale(o) == pytest.approx(scale, abs=0.05)
