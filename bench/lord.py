@@ -192,7 +192,9 @@ def main() -> int:
         "with the constants made at every call and "
         f"{inf['driver_on_params_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker than "
         "with them made once but on the parameters themselves; target 0.5 ms per "
-        f"step at batch 1 on one thread. Checkpoint {res['checkpoint_mb']:.1f} MB (target 20 MB).",
+        f"step at batch 1 on one thread (a `clearance: true` model adds the clearance row: "
+        f"{inf['act_ms_threads1'] + inf['clearance_ms']:.3f} ms). "
+        f"Checkpoint {res['checkpoint_mb']:.1f} MB (target 20 MB).",
         "",
         "Training, seconds per epoch on one thread ("
         f"{tr['dataset']['train_windows']} windows, {tr['dataset']['driver_samples']} driver samples): "
