@@ -20,14 +20,18 @@ anything is written.
 
 CSV (one header row; one row per sample)::
 
-    t,x,y,theta[,jx,jy][,v,omega][,v_meas,omega_meas][,plan_0_x,plan_0_y,...][,preview_0_x,...]
+    t,x,y,theta[,jx,jy][,v,omega][,v_meas,omega_meas][,clear_ahead,clear_near][,plan_0_x,...][,preview_0_x,...]
 
 ``jx, jy``: deflection (forward, left) in [-1, 1]; ``v, omega``: the
 commanded speeds [m/s, rad/s] (either gives the other through the chair
 profile); ``v_meas, omega_meas``: measured speeds (else differentiated from
 the poses); ``plan_<i>_x/y``: the global plan ahead at that time, any number
 of points; ``preview_<i>_x/y``: the longer look-ahead (else sampled from the
-plan or the scenario's path).
+plan or the scenario's path); ``clear_ahead, clear_near``: what the lidar
+showed at that time (``style_models.base.clearance``: the free distance
+ahead in the chair's corridor and the nearest hit less half the chair's
+width [m]; clipped to [0, 3]), kept as the dataset's ``clearance`` field,
+which a LORD model with ``clearance: true`` needs.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ import numpy as np
 
 from harness.chair import ChairProfile
 from harness.errors import DataError
+from style_models.base import CLEARANCE_MAX
 from style_models.demos import (
     PLAN_POINTS,
     PLAN_SPACING,
@@ -89,6 +94,7 @@ class Series:
         vel_t: (q,) and velocity (q, 2), or None (differentiated from poses).
         plan_t: (r,) plan times and plans: r polylines (K_j, 2), or None.
         preview_t / previews: like plans, or None.
+        clear_t / clearance: (c,) times and (c, 2) lidar clearances, or None.
     """
 
     t: np.ndarray
@@ -102,6 +108,8 @@ class Series:
     plans: list[np.ndarray] | None = None
     preview_t: np.ndarray | None = None
     previews: list[np.ndarray] | None = None
+    clear_t: np.ndarray | None = None
+    clearance: np.ndarray | None = None
 
 
 def _hold(times: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -211,7 +219,7 @@ def frames_from_series(
             field="plan",
             expected="plan columns / a plan topic, or a scenario whose map to plan on",
         )
-    return {
+    out = {
         "t": tk - t0,
         "pose": pose,
         "plan": plan,
@@ -220,6 +228,10 @@ def frames_from_series(
         "command": cmd,
         "velocity": vel,
     }
+    if s.clearance is not None and len(s.clearance):
+        # seen with the plan: the value held when the command of frame k was chosen
+        out["clearance"] = np.clip(s.clearance[_hold(s.clear_t, prev_t)], 0.0, CLEARANCE_MAX)
+    return out
 
 
 def _to_joy(v: float, w: float, prof: ChairProfile) -> np.ndarray:
@@ -291,16 +303,17 @@ def read_csv_series(path: str | Path) -> Series:
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise DemoDataError("duplicate column(s)", file=path, field=",".join(dup), value=dup)
-    known = set(REQUIRED) | {"jx", "jy", "v", "omega", "v_meas", "omega_meas"}
+    known = set(REQUIRED) | {"jx", "jy", "v", "omega", "v_meas", "omega_meas", "clear_ahead", "clear_near"}
     unknown = [h for h in header if h not in known and not _PT.match(h)]
     if unknown:
         raise DemoDataError(
             f"unknown column(s) {', '.join(unknown)}",
             file=path,
             field=",".join(unknown),
-            expected="t, x, y, theta, jx, jy, v, omega, v_meas, omega_meas, plan_<i>_x/y, preview_<i>_x/y",
+            expected="t, x, y, theta, jx, jy, v, omega, v_meas, omega_meas, clear_ahead, clear_near, "
+            "plan_<i>_x/y, preview_<i>_x/y",
         )
-    for a, b in (("jx", "jy"), ("v", "omega"), ("v_meas", "omega_meas")):
+    for a, b in (("jx", "jy"), ("v", "omega"), ("v_meas", "omega_meas"), ("clear_ahead", "clear_near")):
         if (a in header) != (b in header):
             have, lack = (a, b) if a in header else (b, a)
             raise DemoDataError(f"column {have!r} needs {lack!r} too", file=path, field=lack)
@@ -358,6 +371,18 @@ def read_csv_series(path: str | Path) -> Series:
             s.command = data[:, [col["v"], col["omega"]]]
     if "v_meas" in col:
         s.vel_t, s.velocity = t, data[:, [col["v_meas"], col["omega_meas"]]]
+    if "clear_ahead" in col:
+        c = data[:, [col["clear_ahead"], col["clear_near"]]]
+        if np.any(c < 0):
+            r, j = (int(v) for v in np.argwhere(c < 0)[0])
+            raise DemoDataError(
+                f"row {r + 2}: clearance {c[r, j]} is negative",
+                file=path,
+                field=("clear_ahead", "clear_near")[j],
+                value=float(c[r, j]),
+                expected="distances >= 0 [m]",
+            )
+        s.clear_t, s.clearance = t, c
     for kind in ("plan", "preview"):
         idx = sorted({int(m.group(2)) for h in header if (m := _PT.match(h)) and m.group(1) == kind})
         if not idx:
@@ -409,11 +434,13 @@ def write_csv(ep: Episode, path: str | Path) -> None:
     cmd[-1] = 0.0
     plan, prev = ep.plan[nxt], ep.preview[nxt]
     header = ["t", "x", "y", "theta", "jx", "jy", "v", "omega", "v_meas", "omega_meas"]
+    parts = [ep.t[:, None], ep.pose, joy, cmd, ep.velocity]
+    if ep.clearance is not None:
+        header += ["clear_ahead", "clear_near"]
+        parts.append(ep.clearance[nxt])
     header += [f"plan_{i}_{a}" for i in range(PLAN_POINTS) for a in "xy"]
     header += [f"preview_{i}_{a}" for i in range(PREVIEW_POINTS) for a in "xy"]
-    cols = np.concatenate(
-        [ep.t[:, None], ep.pose, joy, cmd, ep.velocity, plan.reshape(F, -1), prev.reshape(F, -1)], axis=1
-    )
+    cols = np.concatenate([*parts, plan.reshape(F, -1), prev.reshape(F, -1)], axis=1)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:

@@ -30,6 +30,28 @@ def test_csv_round_trip_gives_the_same_frames(tmp_path) -> None:
     assert back.label == "p01" and back.scene == "ep" and back.end_reason == "recorded"
 
 
+def test_csv_clearance_columns_round_trip_and_a_negative_one_is_refused(tmp_path) -> None:
+    ep = sm_data.episode(40, seed=3)
+    c = np.random.default_rng(0).uniform(0.0, 3.0, (len(ep), 2))
+    c[0] = c[1]  # frame 0 holds what was seen at the start pose, as frame 1 does
+    ep.clearance = c
+    write_csv(ep, tmp_path / "ep.csv")
+    back = import_files([tmp_path / "ep.csv"], label="p", goal=ep.goal).episode(0)
+    np.testing.assert_allclose(back.clearance, c, atol=1e-12)
+    _same_frames(ep, back, FIELDS, atol=1e-12)
+    # without the columns the dataset has no clearance field
+    ep.clearance = None
+    write_csv(ep, tmp_path / "bare.csv")
+    assert import_files([tmp_path / "bare.csv"], label="p").episode(0).clearance is None
+    text = (tmp_path / "ep.csv").read_text().splitlines()
+    head = text[0].split(",")
+    row = text[3].split(",")
+    row[head.index("clear_near")] = "-0.5"
+    (tmp_path / "neg.csv").write_text("\n".join([text[0], *text[1:3], ",".join(row), *text[4:]]) + "\n")
+    with pytest.raises(DemoDataError, match=r"neg.csv: clear_near: row 4: clearance -0.5 is negative"):
+        import_files([tmp_path / "neg.csv"], label="p")
+
+
 def test_csv_at_another_rate_is_resampled_to_the_control_rate(tmp_path) -> None:
     ep = sm_data.episode(41, seed=1)
     write_csv(ep, tmp_path / "ep.csv")
