@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -101,10 +101,20 @@ def _hits(obs: Observation) -> tuple[np.ndarray, np.ndarray] | None:
     """The lidar's hit points in the chair frame (origin: the pose point), or ``None`` without a scan."""
     if obs.scan is None or len(obs.scan) == 0:
         return None
-    a = obs.scan_angles
-    r = obs.scan
-    ox, oy = (float(v) for v in obs.scan_origin) if obs.scan_origin is not None else (0.0, 0.0)
+    return _scan_points(obs.scan, obs.scan_angles, obs.scan_origin)
+
+
+def _scan_points(r: np.ndarray, a: np.ndarray, origin: Any) -> tuple[np.ndarray, np.ndarray]:
+    ox, oy = (float(v) for v in origin) if origin is not None else (0.0, 0.0)
     return ox + r * np.cos(a), oy + r * np.sin(a)
+
+
+def _free_in_corridor(hits: tuple[np.ndarray, np.ndarray], half_width: float, front: float) -> float | None:
+    fx, fy = hits
+    ahead = (fx > 0) & (np.abs(fy) < half_width)
+    if not ahead.any():
+        return None
+    return float(fx[ahead].min()) - front
 
 
 def free_ahead(obs: Observation, half_width: float, front: float) -> float | None:
@@ -114,13 +124,7 @@ def free_ahead(obs: Observation, half_width: float, front: float) -> float | Non
     What :meth:`BaseController.obstacle_scale` slows and waits on.
     """
     hits = _hits(obs)
-    if hits is None:
-        return None
-    fx, fy = hits
-    ahead = (fx > 0) & (np.abs(fy) < half_width)
-    if not ahead.any():
-        return None
-    return float(fx[ahead].min()) - front
+    return None if hits is None else _free_in_corridor(hits, half_width, front)
 
 
 #: Clearances are clipped here [m]: beyond it nothing changes how a person drives.
@@ -137,12 +141,24 @@ def clearance(obs: Observation) -> np.ndarray:
     recorder keeps it per frame (``style_models.demos``, field
     ``clearance``) and a LORD driver with ``clearance: true`` reads it.
     """
-    prof = obs.profile
-    free = free_ahead(obs, 0.5 * prof.width + 0.05, prof.front_overhang)
-    hits = _hits(obs)
-    near = CLEARANCE_MAX
-    if hits is not None:
-        near = float(np.min(np.hypot(*hits))) - prof.inscribed_radius
+    if obs.scan is None or len(obs.scan) == 0:
+        return np.full(2, CLEARANCE_MAX)
+    return scan_clearance(obs.scan, obs.scan_angles, obs.scan_origin, obs.profile)
+
+
+def scan_clearance(ranges: np.ndarray, angles: np.ndarray, origin: Any, profile: ChairProfile) -> np.ndarray:
+    """:func:`clearance` of one scan: ``ranges`` (n,) [m] at ``angles`` (n,) [rad] from ``origin``.
+
+    ``origin``: where the ranges are measured from, ``(x, y)`` in the chair
+    frame (x forward from the pose point, y left). What the importers call
+    for a recorded ``LaserScan``.
+    """
+    ranges = np.asarray(ranges, dtype=float)
+    if ranges.size == 0:
+        return np.full(2, CLEARANCE_MAX)
+    hits = _scan_points(ranges, np.asarray(angles, dtype=float), origin)
+    free = _free_in_corridor(hits, 0.5 * profile.width + 0.05, profile.front_overhang)
+    near = float(np.min(np.hypot(*hits))) - profile.inscribed_radius
     out = np.array([CLEARANCE_MAX if free is None else free, near], dtype=float)
     return np.clip(out, 0.0, CLEARANCE_MAX)
 

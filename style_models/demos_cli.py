@@ -194,6 +194,8 @@ def cmd_import(args: argparse.Namespace) -> int:
         plan_topic=args.plan_topic,
         cmd_topic=args.cmd_topic,
         joy_axes=axes,  # type: ignore[arg-type]
+        scan_topic=args.scan_topic,
+        scan_origin=tuple(_floats(args.scan_origin, 2, "--scan-origin")),  # type: ignore[arg-type]
     )
     manifest = demos.save(args.out, extra={"command": " ".join(sys.argv[1:]) or "demos import"})
     _print_summary(demos, manifest)
@@ -304,6 +306,10 @@ def add(sub: Any) -> None:
     im.add_argument("--plan-topic")
     im.add_argument("--cmd-topic")
     im.add_argument("--joy-axes", default="1,0", help="Joy axis indices of forward,left")
+    im.add_argument("--scan-topic", help="a sensor_msgs/LaserScan topic, kept as the clearance field "
+                    "(what a LORD model with clearance: true needs; docs/demonstrations.md)")
+    im.add_argument("--scan-origin", default="0,0",
+                    help="where the scanner sits, x,y [m] in the chair frame (x forward from the pose point)")
     im.set_defaults(func=cmd_import)
 
     inf = ds.add_parser("info", help="print a dataset's summary")

@@ -460,6 +460,7 @@ POSE_TYPES = (
 )
 PLAN_TYPES = ("nav_msgs/msg/Path",)
 CMD_TYPES = ("sensor_msgs/msg/Joy", "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+SCAN_TYPES = ("sensor_msgs/msg/LaserScan",)
 
 
 def _stamp(msg: Any, logtime: int) -> float:
@@ -489,6 +490,9 @@ def read_bag_series(
     plan_topic: str | None = None,
     cmd_topic: str | None = None,
     joy_axes: tuple[int, int] = (1, 0),
+    scan_topic: str | None = None,
+    scan_origin: tuple[float, float] = (0.0, 0.0),
+    profile: ChairProfile | None = None,
 ) -> Series:
     """Read a ROS 1 bag (file) or ROS 2 bag (directory) into a :class:`Series`.
 
@@ -500,6 +504,12 @@ def read_bag_series(
         cmd_topic: ``sensor_msgs/Joy`` (deflection from ``joy_axes`` =
             (forward, left) indices) or ``geometry_msgs/Twist[Stamped]``, or None.
         joy_axes: axis indices of the forward and left deflection in ``Joy.axes``.
+        scan_topic: ``sensor_msgs/LaserScan`` (a planar lidar facing forward), or None: each
+            scan becomes the two numbers of ``style_models.base.clearance`` (returns outside
+            ``[range_min, range_max]``, or not finite, count as nothing hit).
+        scan_origin: where the scanner sits, ``(x, y)`` [m] in the chair frame (x forward
+            from the pose point, y left).
+        profile: the chair (its width and front overhang set the clearance's corridor).
     """
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
@@ -551,6 +561,8 @@ def read_bag_series(
             want["plan"] = conn(plan_topic, PLAN_TYPES, "plan_topic")
         if cmd_topic:
             want["cmd"] = conn(cmd_topic, CMD_TYPES, "cmd_topic")
+        if scan_topic:
+            want["scan"] = conn(scan_topic, SCAN_TYPES, "scan_topic")
         by_id = {id(c): k for k, c in want.items()}
         got: dict[str, list[tuple[float, Any]]] = {k: [] for k in want}
         for c, logtime, raw in reader.messages(connections=list(want.values())):
@@ -619,7 +631,24 @@ def read_bag_series(
                 return m.twist if ctype.endswith("TwistStamped") else m
 
             s.command = np.array([(tw(m).linear.x, tw(m).angular.z) for _, m in got["cmd"]])
+    if "scan" in got:
+        st = np.array([x for x, _ in got["scan"]])
+        _check_times(st, path, scan_topic or "scan")
+        prof = profile or ChairProfile()
+        s.clear_t = st
+        s.clearance = np.stack([_scan_clearance(m, scan_origin, prof) for _, m in got["scan"]])
     return s
+
+
+def _scan_clearance(m: Any, origin: tuple[float, float], prof: ChairProfile) -> np.ndarray:
+    """``style_models.base.clearance`` of a ``LaserScan`` message."""
+    from style_models.base import scan_clearance
+
+    r = np.asarray(m.ranges, dtype=float)
+    a = float(m.angle_min) + float(m.angle_increment) * np.arange(len(r))
+    bad = ~np.isfinite(r) | (r < float(m.range_min)) | (r > float(m.range_max))
+    r = np.where(bad, float(m.range_max), r)
+    return scan_clearance(r, a, origin, prof)
 
 
 # --------------------------------------------------------------------------- datasets
@@ -638,6 +667,8 @@ def import_files(
     plan_topic: str | None = None,
     cmd_topic: str | None = None,
     joy_axes: tuple[int, int] = (1, 0),
+    scan_topic: str | None = None,
+    scan_origin: tuple[float, float] = (0.0, 0.0),
 ) -> Demonstrations:
     """Import recordings as one dataset (one episode per file), all parsed before anything is written.
 
@@ -655,6 +686,8 @@ def import_files(
         plan_topic: for bags, the global plan topic, or None.
         cmd_topic: for bags, the joystick or command topic, or None.
         joy_axes: for bags, the ``Joy.axes`` indices of the forward and left deflection.
+        scan_topic: for bags, a ``LaserScan`` topic to keep as the ``clearance`` field, or None.
+        scan_origin: for bags, where the scanner sits in the chair frame [m].
     """
     from harness.scenario import load_scenario
 
@@ -676,7 +709,8 @@ def import_files(
             s = read_csv_series(f)
         elif kind == "bag":
             s = read_bag_series(
-                f, pose_topic=pose_topic, plan_topic=plan_topic, cmd_topic=cmd_topic, joy_axes=joy_axes
+                f, pose_topic=pose_topic, plan_topic=plan_topic, cmd_topic=cmd_topic, joy_axes=joy_axes,
+                scan_topic=scan_topic, scan_origin=scan_origin, profile=prof,
             )
         else:
             raise DemoDataError(

@@ -145,9 +145,13 @@ def _pose(T, x, y, th):
 
 
 def write_bag(
-    path: Path, ep, *, ros1: bool, t0: float = 1000.0, topics=("/odom", "/plan", "/joy"), empty: bool = False
+    path: Path, ep, *, ros1: bool, t0: float = 1000.0, topics=("/odom", "/plan", "/joy"), empty: bool = False,
+    scans=None,
 ) -> None:
-    """Write an episode as a bag: odometry, the plan seen at each step, and the stick (Joy)."""
+    """Write an episode as a bag: odometry, the plan seen at each step, and the stick (Joy).
+
+    ``scans``: per frame, the ranges of a ``LaserScan`` on ``/scan`` (a full turn from -pi).
+    """
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -169,6 +173,8 @@ def write_bag(
         c_odom = writer.add_connection(topics[0], "nav_msgs/msg/Odometry", typestore=ts)
         c_plan = writer.add_connection(topics[1], "nav_msgs/msg/Path", typestore=ts)
         c_joy = writer.add_connection(topics[2], "sensor_msgs/msg/Joy", typestore=ts)
+        if scans is not None:
+            c_scan = writer.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=ts)
         if empty:
             return
         for k in range(F):
@@ -204,6 +210,15 @@ def write_bag(
                 header=h, axes=np.array([j[1], j[0]], dtype=np.float32), buttons=np.zeros(2, dtype=np.int32)
             )
             writer.write(c_joy, ns, ser(joy, "sensor_msgs/msg/Joy"))
+            if scans is not None:
+                r = np.asarray(scans[k], dtype=np.float32)
+                inc = 2 * math.pi / len(r)
+                scan = T["sensor_msgs/msg/LaserScan"](
+                    header=h, angle_min=-math.pi, angle_max=math.pi - inc, angle_increment=inc,
+                    time_increment=0.0, scan_time=0.1, range_min=0.05, range_max=8.0, ranges=r,
+                    intensities=np.zeros(0, dtype=np.float32),
+                )
+                writer.write(c_scan, ns, ser(scan, "sensor_msgs/msg/LaserScan"))
 
 
 @pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
@@ -215,6 +230,41 @@ def test_bag_round_trip_gives_the_same_frames(tmp_path, ros1: bool) -> None:
     back = d.episode(0)
     _same_frames(ep, back, ("t", "pose", "plan", "velocity"), atol=1e-9)
     _same_frames(ep, back, ("joystick", "command"), atol=1e-6)  # Joy axes are float32
+
+
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
+def test_a_bags_laserscan_becomes_the_clearance_seen_with_the_plan(tmp_path, ros1: bool) -> None:
+    from harness.chair import ChairProfile
+    from style_models.base import scan_clearance
+
+    ep = sm_data.episode(30, seed=4)
+    n = 90
+    angles = -math.pi + 2 * math.pi / n * np.arange(n)
+    scans = []
+    for k in range(len(ep)):
+        r = np.full(n, np.inf)  # no return: nothing hit
+        r[n // 2] = 1.5 + 0.05 * k  # straight ahead (angle 0)
+        r[3 * n // 4] = 0.6 + 0.01 * k  # to the left (about +pi/2)
+        r[3], r[5] = np.nan, 0.01  # not finite, below range_min: nothing hit
+        scans.append(r)
+    bag = tmp_path / ("rec.bag" if ros1 else "rec")
+    write_bag(bag, ep, ros1=ros1, scans=scans)
+    d = import_files([bag], label="p", plan_topic="/plan", cmd_topic="/joy", scan_topic="/scan",
+                     scan_origin=(0.2, 0.0), goal=ep.goal)
+    back = d.episode(0)
+    prof = ChairProfile()
+    seen = []
+    for r in scans:
+        r = r.astype(np.float32).astype(float)
+        seen.append(scan_clearance(np.where(np.isfinite(r) & (r >= 0.05), r, 8.0), angles, (0.2, 0.0), prof))
+    # frame k holds the scan of t_{k-1}, as its plan; frame 0 the first
+    np.testing.assert_allclose(back.clearance, np.stack([seen[0], *seen[:-1]]), atol=1e-6)
+    assert back.clearance[5, 0] == pytest.approx(0.2 + 1.5 + 0.05 * 4 - prof.front_overhang, abs=1e-5)
+    a = angles[3 * n // 4]
+    left = math.hypot(0.2 + 0.64 * math.cos(a), 0.64 * math.sin(a))
+    assert back.clearance[5, 1] == pytest.approx(left - 0.5 * prof.width, abs=1e-5)
+    with pytest.raises(DemoDataError, match="scan_topic: topic '/joy' has type sensor_msgs/msg/Joy"):
+        import_files([bag], label="p", plan_topic="/plan", scan_topic="/joy")
 
 
 def test_bag_without_plan_needs_a_scenario(tmp_path) -> None:
