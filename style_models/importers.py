@@ -646,9 +646,9 @@ def _scan_clearance(m: Any, origin: tuple[float, float], prof: ChairProfile) -> 
 
     r = np.asarray(m.ranges, dtype=float)
     a = float(m.angle_min) + float(m.angle_increment) * np.arange(len(r))
-    bad = ~np.isfinite(r) | (r < float(m.range_min)) | (r > float(m.range_max))
-    r = np.where(bad, float(m.range_max), r)
-    return scan_clearance(r, a, origin, prof)
+    # no return (not finite, or at or past range_max) and returns below range_min: nothing hit
+    hit = np.isfinite(r) & (r >= float(m.range_min)) & (r < float(m.range_max))
+    return scan_clearance(r[hit], a[hit], origin, prof)
 
 
 # --------------------------------------------------------------------------- datasets

@@ -145,3 +145,22 @@ def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered
     card = train(tmp_path / "bare", tmp_path / "m2", LordConfig.tiny(stage1_epochs=1, stage2_epochs=1,
                                                                       driver_epochs=1), stream=None)
     assert card["persons"]
+
+
+def test_a_laserscans_missing_returns_are_nothing_hit_whatever_its_range():
+    """A short-range scanner's no-returns (inf, NaN, range_max) are not obstacles at range_max."""
+    from types import SimpleNamespace
+
+    from style_models.importers import _scan_clearance
+
+    n = 72
+    prof = K.ChairProfile()
+    r = np.full(n, np.inf)
+    r[:4] = np.nan, 2.0, 0.01, 1.0  # NaN, at range_max, below range_min, a hit behind (angle -pi)
+    msg = SimpleNamespace(ranges=r, angle_min=-math.pi, angle_increment=2 * math.pi / n, range_min=0.05,
+                          range_max=2.0)
+    c = _scan_clearance(msg, (0.0, 0.0), prof)
+    assert c[0] == CLEARANCE_MAX  # nothing ahead: the short range is not a wall at 2 m
+    assert c[1] == pytest.approx(1.0 - 0.5 * prof.width)  # the one real return
+    nothing = SimpleNamespace(**{**vars(msg), "ranges": np.full(n, np.inf)})
+    assert _scan_clearance(nothing, (0.0, 0.0), prof).tolist() == [CLEARANCE_MAX, CLEARANCE_MAX]

@@ -256,7 +256,8 @@ def test_a_bags_laserscan_becomes_the_clearance_seen_with_the_plan(tmp_path, ros
     seen = []
     for r in scans:
         r = r.astype(np.float32).astype(float)
-        seen.append(scan_clearance(np.where(np.isfinite(r) & (r >= 0.05), r, 8.0), angles, (0.2, 0.0), prof))
+        hit = np.isfinite(r) & (r >= 0.05)
+        seen.append(scan_clearance(r[hit], angles[hit], (0.2, 0.0), prof))
     # frame k holds the scan of t_{k-1}, as its plan; frame 0 the first
     np.testing.assert_allclose(back.clearance, np.stack([seen[0], *seen[:-1]]), atol=1e-6)
     assert back.clearance[5, 0] == pytest.approx(0.2 + 1.5 + 0.05 * 4 - prof.front_overhang, abs=1e-5)
