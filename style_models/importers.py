@@ -506,7 +506,7 @@ def read_bag_series(
         joy_axes: axis indices of the forward and left deflection in ``Joy.axes``.
         scan_topic: ``sensor_msgs/LaserScan`` (a planar lidar facing forward), or None: each
             scan becomes the two numbers of ``style_models.base.clearance`` (returns outside
-            ``[range_min, range_max]``, or not finite, count as nothing hit).
+            ``[range_min, range_max)``, or not finite, count as nothing hit).
         scan_origin: where the scanner sits, ``(x, y)`` [m] in the chair frame (x forward
             from the pose point, y left).
         profile: the chair (its width and front overhang set the clearance's corridor).
