@@ -97,14 +97,8 @@ def lookahead_point(obs: Observation, distance: float) -> np.ndarray:
     return np.asarray(pts[-1], dtype=float)
 
 
-def _hits(obs: Observation) -> tuple[np.ndarray, np.ndarray] | None:
-    """The lidar's hit points in the chair frame (origin: the pose point), or ``None`` without a scan."""
-    if obs.scan is None or len(obs.scan) == 0:
-        return None
-    return _scan_points(obs.scan, obs.scan_angles, obs.scan_origin)
-
-
 def _scan_points(r: np.ndarray, a: np.ndarray, origin: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Hit points of ranges ``r`` at angles ``a`` from ``origin``, in the chair frame (origin: the pose)."""
     ox, oy = (float(v) for v in origin) if origin is not None else (0.0, 0.0)
     return ox + r * np.cos(a), oy + r * np.sin(a)
 
@@ -123,12 +117,20 @@ def free_ahead(obs: Observation, half_width: float, front: float) -> float | Non
     ``None`` when there is no scan or nothing of it lies in the corridor ahead.
     What :meth:`BaseController.obstacle_scale` slows and waits on.
     """
-    hits = _hits(obs)
-    return None if hits is None else _free_in_corridor(hits, half_width, front)
+    if obs.scan is None or len(obs.scan) == 0:
+        return None
+    return _free_in_corridor(_scan_points(obs.scan, obs.scan_angles, obs.scan_origin), half_width, front)
 
 
 #: Clearances are clipped here [m]: beyond it nothing changes how a person drives.
 CLEARANCE_MAX = 3.0
+#: Margin [m] each side of the chair of the corridor a person looks ahead in.
+CORRIDOR_MARGIN = 0.05
+
+
+def corridor_half_width(profile: ChairProfile) -> float:
+    """Half the width [m] of the corridor ahead a person slows and waits on: the chair's, plus a margin."""
+    return 0.5 * profile.width + CORRIDOR_MARGIN
 
 
 def clearance(obs: Observation) -> np.ndarray:
@@ -141,9 +143,8 @@ def clearance(obs: Observation) -> np.ndarray:
     recorder keeps it per frame (``style_models.demos``, field
     ``clearance``) and a LORD driver with ``clearance: true`` reads it.
     """
-    if obs.scan is None or len(obs.scan) == 0:
-        return np.full(2, CLEARANCE_MAX)
-    return scan_clearance(obs.scan, obs.scan_angles, obs.scan_origin, obs.profile)
+    scan = () if obs.scan is None else obs.scan
+    return scan_clearance(scan, obs.scan_angles, obs.scan_origin, obs.profile)
 
 
 def scan_clearance(ranges: np.ndarray, angles: np.ndarray, origin: Any, profile: ChairProfile) -> np.ndarray:
@@ -151,13 +152,13 @@ def scan_clearance(ranges: np.ndarray, angles: np.ndarray, origin: Any, profile:
 
     ``origin``: where the ranges are measured from, ``(x, y)`` in the chair
     frame (x forward from the pose point, y left). What the importers call
-    for a recorded ``LaserScan``.
+    for a recorded ``LaserScan``. No ranges: ``CLEARANCE_MAX`` for both.
     """
     ranges = np.asarray(ranges, dtype=float)
     if ranges.size == 0:
         return np.full(2, CLEARANCE_MAX)
     hits = _scan_points(ranges, np.asarray(angles, dtype=float), origin)
-    free = _free_in_corridor(hits, 0.5 * profile.width + 0.05, profile.front_overhang)
+    free = _free_in_corridor(hits, corridor_half_width(profile), profile.front_overhang)
     near = float(np.min(np.hypot(*hits))) - profile.inscribed_radius
     out = np.array([CLEARANCE_MAX if free is None else free, near], dtype=float)
     return np.clip(out, 0.0, CLEARANCE_MAX)
@@ -184,7 +185,7 @@ class BaseController:
         """Start an episode (the chair's size sets the corridor the lidar check looks at)."""
         self._u = np.zeros(2)
         self._arrived = False
-        self._half_width = 0.5 * profile.width + 0.05
+        self._half_width = corridor_half_width(profile)
         self._front = profile.front_overhang
 
     @property

@@ -23,7 +23,8 @@ clearance  (F, 2)       optional: what the lidar showed with the plan, same
                         chair's corridor and the nearest hit in any
                         direction [m], both clipped at 3 m
                         (``style_models.base.clearance``); absent in
-                        datasets recorded before it and in imported ones
+                        datasets recorded before it and in imports
+                        without a lidar (``style_models.importers``)
 ========== ============ =====================================================
 
 Per episode: the goal pose (3,), the label (the person or style), the scene

@@ -49,7 +49,7 @@ import numpy as np
 
 from harness.chair import ChairProfile
 from harness.errors import DataError
-from style_models.base import CLEARANCE_MAX
+from style_models.base import CLEARANCE_MAX, scan_clearance
 from style_models.demos import (
     PLAN_POINTS,
     PLAN_SPACING,
@@ -642,8 +642,6 @@ def read_bag_series(
 
 def _scan_clearance(m: Any, origin: tuple[float, float], prof: ChairProfile) -> np.ndarray:
     """``style_models.base.clearance`` of a ``LaserScan`` message."""
-    from style_models.base import scan_clearance
-
     r = np.asarray(m.ranges, dtype=float)
     a = float(m.angle_min) + float(m.angle_increment) * np.arange(len(r))
     # no return (not finite, or at or past range_max) and returns below range_min: nothing hit

@@ -282,7 +282,7 @@ class RecordingUser:
 
     def __init__(self, user: Any) -> None:
         self.user = user
-        self.rows: list[tuple[Any, ...]] = []
+        self.rows: list[tuple[np.ndarray, np.ndarray, float, float, np.ndarray]] = []
 
     def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
         """Forward, and start a new record."""
@@ -315,7 +315,7 @@ def command_to_joystick(
 
 def episode_from_log(
     log: Any,
-    rows: Sequence[tuple[Any, ...]],
+    rows: Sequence[tuple[np.ndarray, np.ndarray, float, float, np.ndarray]],
     *,
     goal: np.ndarray,
     tolerance: float,
@@ -339,8 +339,7 @@ def episode_from_log(
     pose[:, 2] = np.unwrap(pose[:, 2])
     plans = np.stack([r[0] for r in rows[:n]])
     previews = np.stack([r[1] for r in rows[:n]])
-    # rows of (plan, preview, jx, jy[, clearance]): a user recorded without clearance keeps none
-    clear = np.stack([r[4] for r in rows[:n]]) if all(len(r) > 4 for r in rows[:n]) else None
+    clear = np.stack([r[4] for r in rows[:n]])
     joy = np.array([(r[2], r[3]) for r in rows[:n]])
     cmd = np.asarray(log.user_cmd[:n], dtype=float)
     vel = np.asarray(log.velocity[:n], dtype=float)
@@ -353,7 +352,7 @@ def episode_from_log(
         pose=pose,
         plan=np.concatenate([plans[:1], plans]),
         preview=np.concatenate([previews[:1], previews]),
-        clearance=None if clear is None else np.concatenate([clear[:1], clear]),
+        clearance=np.concatenate([clear[:1], clear]),
         joystick=np.concatenate([np.zeros((1, 2)), joy]),
         command=np.concatenate([np.zeros((1, 2)), cmd]),
         velocity=vel,

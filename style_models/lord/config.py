@@ -52,7 +52,8 @@ class LordConfig(BaseModel):
                                   "the hold class needs the exact previous deflection)")
     clearance: bool = Field(False, description="the driver also sees the lidar: the free distance ahead in "
                             "the chair's corridor and the nearest hit (style_models.base.clearance; the "
-                            "dataset must hold its clearance field, recorded since session 11)")
+                            "dataset must hold its clearance field: recorded by sctest demos generate, "
+                            "imported from CSV clear_ahead/clear_near columns or a bag's --scan-topic)")
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
     driver_code_lr: float = Field(0.0, ge=0, description="learning rate of the person codes in the driver's "
                                   "epochs / lr (0: the Stage-1 codes stay as Stage 1 left them)")

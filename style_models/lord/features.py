@@ -125,9 +125,10 @@ def driver_samples(
     if clearance:
         if "clearance" not in f:
             raise DataError(
-                "the demonstrations have no 'clearance' field (recorded before it, or imported): a "
-                "driver with clearance: true needs it to train or to fit a code; record them again "
-                "(sctest demos generate) or use a model with clearance: false"
+                "the demonstrations have no 'clearance' field (recorded before it, or imported without a "
+                "lidar): a driver with clearance: true needs it to train or to fit a code; record them again "
+                "(sctest demos generate), import them with the lidar (CSV clear_ahead/clear_near columns, a "
+                "bag's --scan-topic) or use a model with clearance: false"
             )
         clear = f["clearance"][ix[:, -1]]
     x = driver_features(

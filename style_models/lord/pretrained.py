@@ -94,10 +94,10 @@ def main(argv: list[str] | None = None) -> int:
                    "depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
     p.add_argument("--clearance", action="store_true",
-                   help="the driver also sees the lidar clearance (clearance: true; needs data recorded "
-                   "since session 11, e.g. new --demos/--population/--training directories; not the shipped "
-                   "recipe: a new person's code then needs demonstrations with clearance too, which imported "
-                   "recordings lack; docs/style-model.md, 'Seeing the obstacles')")
+                   help="the driver also sees the lidar clearance (clearance: true; needs datasets that hold "
+                   "the clearance field, e.g. new --demos/--population/--training directories recorded "
+                   "by this version; not the shipped recipe: a new person's code then needs demonstrations with the "
+                   "field too; docs/style-model.md, 'Seeing the obstacles')")
     args = p.parse_args(argv)
     import torch
 
