@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class LordConfig(BaseModel):
@@ -54,6 +54,10 @@ class LordConfig(BaseModel):
                             "the chair's corridor and the nearest hit (style_models.base.clearance; the "
                             "dataset must hold its clearance field: recorded by sctest demos generate, "
                             "imported from CSV clear_ahead/clear_near columns or a bag's --scan-topic)")
+    clearance_dropout: float = Field(0.0, ge=0, lt=1, description="with clearance: the fraction of training "
+                                     "samples whose clearance is hidden (a third input says whether it is "
+                                     "seen), so that one model also fits a new person's code from "
+                                     "demonstrations without the field (0: the field is required)")
     code_noise: float = Field(0.1, ge=0, description="std of the noise on the style code (x the codes' std)")
     driver_code_lr: float = Field(0.0, ge=0, description="learning rate of the person codes in the driver's "
                                   "epochs / lr (0: the Stage-1 codes stay as Stage 1 left them)")
@@ -77,6 +81,18 @@ class LordConfig(BaseModel):
     eval_few_shot: list[str] = Field(default_factory=list, description="unseen labels for the few-shot figure")
     eval_k: int = Field(3, ge=1, description="demonstrations per unseen person in the few-shot figure")
     eval_scenes: int = Field(4, ge=1, description="held-out scenes driven in the in-loop figures (the first N)")
+
+    @model_validator(mode="after")
+    def _dropout_needs_clearance(self) -> LordConfig:
+        if self.clearance_dropout > 0 and not self.clearance:
+            raise ValueError(f"clearance_dropout {self.clearance_dropout} hides an input the driver does not "
+                             "have: set clearance: true with it, or clearance_dropout: 0")
+        return self
+
+    @property
+    def clearance_optional(self) -> bool:
+        """The driver is told whether the clearance is seen (``clearance_dropout`` > 0)."""
+        return self.clearance_dropout > 0
 
     @classmethod
     def tiny(cls, **kw: object) -> LordConfig:

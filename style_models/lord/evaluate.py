@@ -71,7 +71,7 @@ def teacher_forced(model: Any, card: dict[str, Any], demos: Demonstrations, spli
         p: float(np.mean([pooled[e] == i for e in pooled if ep_y[e] == i])) for i, p in enumerate(persons)
         if any(ep_y[e] == i for e in pooled)}
     dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
-    x, prev, target = F.driver_samples(dw, clearance=cfg.clearance)
+    x, prev, target = F.driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
     xs = model.norm_driver(torch.from_numpy(x))
     tt, pt = torch.from_numpy(target).double(), torch.from_numpy(prev).double()
     one, swap = {}, {}

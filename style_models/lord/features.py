@@ -13,7 +13,9 @@ known pose ``pose_k``), from ``H`` history rows ``j = k-H+1 .. k``:
 * with ``clearance`` (a model whose config has ``clearance: true``): what
   the lidar shows at ``pose_k``, the free distance ahead in the chair's
   corridor and the nearest hit (``style_models.base.clearance``), 2 numbers
-  between the preview and the goal.
+  between the preview and the goal; with ``clearance_dropout`` > 0 a third,
+  1 when the clearance is seen and 0 when it is not (the two then 0): a new
+  person's demonstrations without the field still fit a code.
 
 Before the episode's first step the rows are the chair at rest at its start
 pose with the first plan (as ``style_models.windows`` pads).
@@ -45,11 +47,29 @@ JOY_COLS = (6, 7)
 GOAL_DISTANCE_COL = -5
 #: Numbers of the lidar clearance input (``style_models.base.clearance``).
 CLEARANCE = 2
+#: Column of the clearance's seen flag (``clearance_dropout`` > 0), counted from the end: before the goal.
+SEEN_COL = GOAL_DISTANCE_COL - 1
 
 
-def driver_width(history: int, clearance: bool = False) -> int:
-    """Length of a driver input vector for ``history`` rows (with the clearance input or not)."""
-    return history * ROW + NOW + (CLEARANCE if clearance else 0)
+def driver_width(history: int, clearance: bool = False, optional: bool = False) -> int:
+    """Length of a driver input vector for ``history`` rows.
+
+    ``clearance``: with the clearance input; ``optional``: with its seen flag too.
+    """
+    return history * ROW + NOW + (CLEARANCE + optional if clearance else 0)
+
+
+def clearance_input(seen: np.ndarray | None, n: int, optional: bool) -> np.ndarray:
+    """The clearance block of ``n`` driver inputs: ``seen`` (n, 2), with a seen flag when ``optional``.
+
+    ``seen`` None (no lidar) is only valid when ``optional``: zeros, flag 0.
+    """
+    if not optional:
+        assert seen is not None
+        return seen
+    if seen is None:
+        return np.zeros((n, CLEARANCE + 1), np.float32)
+    return np.concatenate([seen, np.ones((n, 1), seen.dtype)], axis=1)
 
 
 def driver_features(
@@ -98,7 +118,7 @@ def driver_features(
 
 
 def driver_samples(
-    windows: object, idx: np.ndarray | None = None, clearance: bool = False
+    windows: object, idx: np.ndarray | None = None, clearance: bool = False, optional: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inputs, previous deflections and targets from padded windows of ``H + 1`` frames.
 
@@ -107,9 +127,11 @@ def driver_samples(
             and ``pad = H`` (any form: only its padded frames are read).
         idx: windows to take (default all).
         clearance: with the lidar clearance input (the dataset must hold its ``clearance`` field).
+        optional: with its seen flag (``clearance_dropout`` > 0): a dataset without the field gives
+            every sample's clearance hidden instead of an error.
 
     Raises:
-        DataError: ``clearance`` asked of a dataset recorded without it.
+        DataError: ``clearance`` (not ``optional``) asked of a dataset recorded without it.
 
     Returns:
         ``x`` (n, width) float32, ``prev`` (n, 2) the deflection of step
@@ -122,13 +144,15 @@ def driver_samples(
     f = w.frames  # type: ignore[attr-defined]
     goal = w.demos.goal[w.episode[idx]]  # type: ignore[attr-defined]
     clear = None
-    if clearance:
+    if clearance and optional:
+        clear = clearance_input(f["clearance"][ix[:, -1]] if "clearance" in f else None, len(idx), True)
+    elif clearance:
         if "clearance" not in f:
             raise DataError(
                 "the demonstrations have no 'clearance' field (recorded before it, or imported without a "
                 "lidar): a driver with clearance: true needs it to train or to fit a code; record them again "
                 "(sctest demos generate), import them with the lidar (CSV clear_ahead/clear_near columns, a "
-                "bag's --scan-topic) or use a model with clearance: false"
+                "bag's --scan-topic) or use a model with clearance: false (or clearance_dropout > 0)"
             )
         clear = f["clearance"][ix[:, -1]]
     x = driver_features(

@@ -97,7 +97,8 @@ class Driver(nn.Module):
     def __init__(self, cfg: LordConfig) -> None:
         super().__init__()
         h = cfg.driver_hidden
-        self.inp = nn.Linear(driver_width(cfg.history, cfg.clearance) + cfg.style_dim, h)
+        width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
+        self.inp = nn.Linear(width + cfg.style_dim, h)
         self.layers = nn.ModuleList(
             [Modulated(h, h, cfg.style_dim) for _ in range(cfg.driver_layers)]
         )
@@ -161,7 +162,7 @@ class LordModel(nn.Module):
         self.style_encoder = Encoder(cfg, cfg.style_dim)
         self.content_encoder = Encoder(cfg, cfg.content_dim)
         self.driver = Driver(cfg)
-        width = driver_width(cfg.history, cfg.clearance)
+        width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
         self.register_buffer("win_mu", torch.zeros(WINDOW_FEATURES))
         self.register_buffer("win_sd", torch.ones(WINDOW_FEATURES))
         self.register_buffer("drv_mu", torch.zeros(width))

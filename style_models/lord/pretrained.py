@@ -98,6 +98,11 @@ def main(argv: list[str] | None = None) -> int:
                    "the clearance field, e.g. new --demos/--population/--training directories recorded "
                    "by this version; not the shipped recipe: a new person's code then needs demonstrations with the "
                    "field too; docs/style-model.md, 'Seeing the obstacles')")
+    p.add_argument("--history", type=int, default=None, metavar="N",
+                   help="control steps of history the driver sees (default: LordConfig's, 20)")
+    p.add_argument("--clearance-dropout", type=float, default=0.0, metavar="P",
+                   help="with --clearance: hide the clearance in a fraction P of the driver's training "
+                   "samples (clearance_dropout), so that demonstrations without the field still fit a code")
     args = p.parse_args(argv)
     import torch
 
@@ -118,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
 
     demos = parts[0][0] if len(parts) == 1 else merge(Path(args.training), [d for d, _ in parts])
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
-                "seed": args.seed, **({"clearance": True} if args.clearance else {})}
+                "seed": args.seed, **({"clearance": True} if args.clearance else {}),
+                **({"clearance_dropout": args.clearance_dropout} if args.clearance_dropout else {}),
+                **({"history": args.history} if args.history else {})}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

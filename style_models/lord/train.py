@@ -35,10 +35,12 @@ from style_models.demos import Demonstrations
 from style_models.lord.checkpoint import save_card, save_model, write_json
 from style_models.lord.config import LordConfig
 from style_models.lord.features import (
+    CLEARANCE,
     GOAL_DISTANCE_COL,
     JOY_COLS,
     POSE_COLS,
     ROW,
+    SEEN_COL,
     SPEED_COLS,
     driver_samples,
     style_windows,
@@ -84,12 +86,25 @@ class Data:
         self.wy = torch.from_numpy(w.y)
         self.w_episode = w.episode
         dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
-        x, prev, target = driver_samples(dw, clearance=cfg.clearance)
+        x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
         self.x = torch.from_numpy(x)
         self.prev = torch.from_numpy(prev)
         self.target = torch.from_numpy(target)
         self.xy = torch.from_numpy(dw.y)
         self.x_episode = dw.episode
+
+
+def hide_clearance(x: Any, p: float, gen: Any) -> Any:
+    """Hide the clearance of a fraction ``p`` of driver inputs ``x`` (n, width), in place, drawn from ``gen``.
+
+    Hidden as a dataset without the field gives it (``features.clearance_input``): the two numbers and the
+    seen flag 0. Returns the (n,) mask of the hidden rows.
+    """
+    import torch
+
+    hide = torch.rand(len(x), generator=gen) < p
+    x[hide, SEEN_COL - CLEARANCE : SEEN_COL + 1] = 0.0
+    return hide
 
 
 def _lr_factor(epoch: int, total: int) -> float:
@@ -136,6 +151,8 @@ class Trainer:
         m.win_sd.copy_(d.windows.reshape(-1, d.windows.shape[-1]).std(0).clamp_min(1e-3))
         m.drv_mu.copy_(d.x.mean(0))
         m.drv_sd.copy_(d.x.std(0).clamp_min(1e-3))
+        if cfg.clearance_optional:  # the seen flag (1 in every sample before the dropout): seen +1, hidden -1
+            m.drv_mu[SEEN_COL], m.drv_sd[SEEN_COL] = 0.5, 0.5
         self.content = torch.nn.Parameter(0.05 * torch.randn(len(d.windows), cfg.content_dim, generator=self.gen))
         self.epochs = {"stage1": cfg.stage1_epochs, "stage2": cfg.stage2_epochs, "driver": cfg.driver_epochs,
                        "dagger": cfg.dagger_rounds * cfg.dagger_epochs, "recode": cfg.code_encoder_epochs}
@@ -450,6 +467,8 @@ class Trainer:
             x = d.x[idx].clone()
             x[:, cols_t] += c.history_noise * torch.randn((len(idx), len(cols)), generator=self.gen)
             x[:, jcols] += c.joystick_noise * torch.randn((len(idx), len(jcols)), generator=self.gen)
+            if c.clearance_optional:
+                hide_clearance(x, c.clearance_dropout, self.gen)
             s = styles[d.xy[idx]]
             s = s + c.code_noise * spread * torch.randn(s.shape, generator=self.gen)
             out = m.drive(m.norm_driver(x), s)

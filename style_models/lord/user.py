@@ -212,9 +212,10 @@ class LordUser:
         """Push ``obs`` into the history and return the driver input (1, width)."""
         h = self._hist
         h.push(obs)
+        c = self.cfg
         return F.driver_features(
             *h.batch(), np.asarray(obs.preview, dtype=float)[None], np.asarray(obs.goal, dtype=float)[None],
-            clearance(obs)[None] if self.cfg.clearance else None,
+            F.clearance_input(clearance(obs)[None], 1, c.clearance_optional) if c.clearance else None,
         )
 
     def outputs(self, x: np.ndarray, style: Any = None) -> np.ndarray:
@@ -355,7 +356,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     if method == "encoder":
         return pooled.numpy().copy()
     dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
-    x, prev, target = driver_samples(dw, clearance=cfg.clearance)
+    x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
     xs = model.norm_driver(torch.from_numpy(x))
     tt, pt = torch.from_numpy(target), torch.from_numpy(prev)
     g = torch.Generator().manual_seed(seed)

@@ -88,17 +88,19 @@ def test_a_recorded_frame_holds_the_clearance_seen_with_its_plan(cluttered):
     assert "clearance" in sub.arrays
     w = sub.windows(5, 1, pad=4)
     np.testing.assert_array_equal(w.frames["clearance"][:4], np.repeat(sub.episode(0).clearance[:1], 4, 0))
-    bare = Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
-                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
-                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt)
+    bare = bare_copy(d)
     assert bare.content_hash() != d.content_hash()
     assert bare.episode(0).clearance is None
     # a dataset without it (recorded before it, or imported) still loads and windows
     assert len(bare.windows(5, 1, pad=4)) == len(d.windows(5, 1, pad=4))
 
 
-def test_a_clearance_driver_sees_in_the_loop_what_it_trained_on(cluttered, tmp_path, monkeypatch):
-    """The loop's driver input, clearance included, is bit for bit the training sample of that step."""
+@pytest.mark.parametrize("dropout", [0.0, 0.3])
+def test_a_clearance_driver_sees_in_the_loop_what_it_trained_on(cluttered, tmp_path, monkeypatch, dropout):
+    """The loop's driver input, clearance included, is bit for bit the training sample of that step.
+
+    With ``clearance_dropout`` the input has the seen flag too, 1 in the loop (the lidar is there).
+    """
     from style_models.lord import features as F
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
@@ -106,7 +108,8 @@ def test_a_clearance_driver_sees_in_the_loop_what_it_trained_on(cluttered, tmp_p
     from style_models.recording import generate
 
     demos_dir, scenes = cluttered
-    cfg = LordConfig.tiny(clearance=True, stage1_epochs=2, stage2_epochs=2, driver_epochs=2)
+    cfg = LordConfig.tiny(clearance=True, clearance_dropout=dropout, stage1_epochs=2, stage2_epochs=2,
+                          driver_epochs=2)
     train(demos_dir, tmp_path / "m", cfg, stream=None)
     seen = []
     features = LordUser.features
@@ -120,11 +123,16 @@ def test_a_clearance_driver_sees_in_the_loop_what_it_trained_on(cluttered, tmp_p
     rec = generate([("lord:weaver", {"model": str(tmp_path / "m")})], scenes[:1], seed=3)
     ep = rec.episode(0)
     w = rec.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
-    x, _, _ = F.driver_samples(w, clearance=True)
-    assert x.shape[1] == F.driver_width(cfg.history, True) == len(seen[0])
+    opt = dropout > 0
+    x, _, _ = F.driver_samples(w, clearance=True, optional=opt)
+    assert x.shape[1] == F.driver_width(cfg.history, True, opt) == len(seen[0])
+    assert x.shape[1] == F.driver_width(cfg.history) + 2 + opt
     n = len(ep) - 1  # steps the dataset kept (the rest at the end is trimmed)
     np.testing.assert_array_equal(x[:n], np.stack(seen[:n]))
-    cols = x[:n, -F.CLEARANCE + F.GOAL_DISTANCE_COL: F.GOAL_DISTANCE_COL]
+    end = F.SEEN_COL if opt else F.GOAL_DISTANCE_COL
+    if opt:
+        assert np.all(x[:, F.SEEN_COL] == 1.0)
+    cols = x[:n, end - F.CLEARANCE: end]
     np.testing.assert_array_equal(cols, ep.clearance[1 : n + 1].astype(np.float32))
     assert cols[:, 0].min() < CLEARANCE_MAX  # it saw something ahead
 
@@ -133,18 +141,68 @@ def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
-    d = Demonstrations.load(cluttered[0])
-    bare = Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
-                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
-                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
-                          info=d.info)
-    bare.save(tmp_path / "bare")
+    bare_copy(Demonstrations.load(cluttered[0])).save(tmp_path / "bare")
     with pytest.raises(DataError, match="no 'clearance' field.*record them again"):
         train(tmp_path / "bare", tmp_path / "m", LordConfig.tiny(clearance=True), stream=None)
     # without the input the same data trains
     card = train(tmp_path / "bare", tmp_path / "m2", LordConfig.tiny(stage1_epochs=1, stage2_epochs=1,
                                                                       driver_epochs=1), stream=None)
     assert card["persons"]
+
+
+def bare_copy(d):
+    """``d`` without its clearance field (as recorded before it, or imported without a lidar)."""
+    return Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
+                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
+                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
+                          info=d.info)
+
+
+def test_a_clearance_optional_driver_fits_a_code_from_demonstrations_without_it(cluttered, tmp_path):
+    """``clearance_dropout``: one model for demonstrations with and without the field."""
+    from style_models.lord import features as F
+    from style_models.lord.checkpoint import load_model
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+    from style_models.lord.user import embed_demos
+
+    d = Demonstrations.load(cluttered[0])
+    bare = bare_copy(d.select(d.label == "weaver"))
+    with pytest.raises(ValueError, match="clearance_dropout 0.3 hides an input the driver does not have"):
+        LordConfig.tiny(clearance_dropout=0.3)
+    kw = dict(stage1_epochs=2, stage2_epochs=2, driver_epochs=2)
+    train(cluttered[0], tmp_path / "req", LordConfig.tiny(clearance=True, **kw), stream=None)
+    train(cluttered[0], tmp_path / "opt", LordConfig.tiny(clearance=True, clearance_dropout=0.3, **kw),
+          stream=None)
+    req, rcard = load_model(tmp_path / "req")
+    with pytest.raises(DataError, match="no 'clearance' field.*clearance_dropout > 0"):
+        embed_demos(req, rcard, bare, k=2, steps=3)
+    opt, ocard = load_model(tmp_path / "opt")
+    # the seen flag is standardised to +1 (seen) / -1 (hidden), whatever the data
+    assert float(opt.drv_mu[F.SEEN_COL]) == 0.5 and float(opt.drv_sd[F.SEEN_COL]) == 0.5
+    code = embed_demos(opt, ocard, bare, k=2, steps=3)
+    assert code.shape == (opt.cfg.style_dim,) and np.isfinite(code).all()
+    # the samples of a dataset without the field are hidden ones: zeros, flag 0
+    w = bare.windows(opt.cfg.history + 1, 1, form="paper", pad=opt.cfg.history)
+    x, _, _ = F.driver_samples(w, clearance=True, optional=True)
+    assert np.all(x[:, F.SEEN_COL - F.CLEARANCE: F.SEEN_COL + 1] == 0.0)
+    seen_code = embed_demos(opt, ocard, d.select(d.label == "weaver"), k=2, steps=3)
+    assert not np.array_equal(seen_code, code)  # the clearance, where there is one, is used
+
+
+def test_training_hides_the_clearance_of_the_dropout_fraction():
+    from style_models.lord import features as F
+    from style_models.lord.train import hide_clearance
+
+    width = F.driver_width(10, True, True)
+    x = torch.ones(4000, width)
+    hide = hide_clearance(x, 0.3, torch.Generator().manual_seed(0))
+    assert 0.27 < float(hide.float().mean()) < 0.33
+    block = slice(width + F.SEEN_COL - F.CLEARANCE, width + F.SEEN_COL + 1)
+    assert torch.all(x[hide][:, block] == 0.0) and torch.all(x[~hide][:, block] == 1.0)
+    others = torch.ones(width, dtype=torch.bool)
+    others[block] = False
+    assert torch.all(x[:, others] == 1.0)  # nothing else touched
 
 
 def test_a_laserscans_missing_returns_are_nothing_hit_whatever_its_range():
