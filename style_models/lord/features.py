@@ -117,6 +117,15 @@ def driver_features(
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
+def no_clearance_error(what: str, fix: str) -> DataError:
+    """The error for demonstrations without the ``clearance`` field where a driver needs it (``what``)."""
+    return DataError(
+        "the demonstrations have no 'clearance' field (recorded before it, or imported without a lidar): "
+        f"a driver with clearance: true needs it {what}; record them again (sctest demos generate), import "
+        f"them with the lidar (CSV clear_ahead/clear_near columns, a bag's --scan-topic) {fix}"
+    )
+
+
 def driver_samples(
     windows: object, idx: np.ndarray | None = None, clearance: bool = False, optional: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,12 +157,8 @@ def driver_samples(
         clear = clearance_input(f["clearance"][ix[:, -1]] if "clearance" in f else None, len(idx), True)
     elif clearance:
         if "clearance" not in f:
-            raise DataError(
-                "the demonstrations have no 'clearance' field (recorded before it, or imported without a "
-                "lidar): a driver with clearance: true needs it to train or to fit a code; record them again "
-                "(sctest demos generate), import them with the lidar (CSV clear_ahead/clear_near columns, a "
-                "bag's --scan-topic) or use a model with clearance: false (or clearance_dropout > 0)"
-            )
+            raise no_clearance_error("to train or to fit a code",
+                                     "or use a model with clearance: false (or clearance_dropout > 0)")
         clear = f["clearance"][ix[:, -1]]
     x = driver_features(
         f["pose"][ix[:, :-1]],

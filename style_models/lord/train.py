@@ -43,6 +43,7 @@ from style_models.lord.features import (
     SEEN_COL,
     SPEED_COLS,
     driver_samples,
+    no_clearance_error,
     style_windows,
 )
 from style_models.lord.head import nll as head_nll
@@ -85,6 +86,8 @@ class Data:
         ))
         self.wy = torch.from_numpy(w.y)
         self.w_episode = w.episode
+        if cfg.clearance and "clearance" not in demos.arrays:  # with clearance_dropout too: it would not see it
+            raise no_clearance_error("to train", "or train with clearance: false")
         dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
         x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
         self.x = torch.from_numpy(x)

@@ -142,8 +142,10 @@ def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered
     from style_models.lord.train import train
 
     bare_copy(Demonstrations.load(cluttered[0])).save(tmp_path / "bare")
-    with pytest.raises(DataError, match="no 'clearance' field.*record them again"):
-        train(tmp_path / "bare", tmp_path / "m", LordConfig.tiny(clearance=True), stream=None)
+    for drop in (0.0, 0.3):  # with the dropout too: a driver trained without ever seeing the field
+        with pytest.raises(DataError, match="no 'clearance' field.*needs it to train; record them again"):
+            train(tmp_path / "bare", tmp_path / "m", LordConfig.tiny(clearance=True, clearance_dropout=drop),
+                  stream=None)
     # without the input the same data trains
     card = train(tmp_path / "bare", tmp_path / "m2", LordConfig.tiny(stage1_epochs=1, stage2_epochs=1,
                                                                       driver_epochs=1), stream=None)
