@@ -86,7 +86,7 @@ class Data:
         ))
         self.wy = torch.from_numpy(w.y)
         self.w_episode = w.episode
-        if cfg.clearance and "clearance" not in demos.arrays:  # with clearance_dropout too: it would not see it
+        if cfg.clearance and "clearance" not in demos.arrays:  # with the dropout too: it would not see it
             raise no_clearance_error("to train", "or train with clearance: false")
         dw = demos.windows(cfg.history + 1, 1, form="paper", pad=cfg.history, split=split, labels=persons)
         x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
