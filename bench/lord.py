@@ -54,20 +54,22 @@ def inference(model_dir: str | None, n: int) -> dict:
     person = card["persons"][0]
     path = K.straight(14.0)
     out: dict = {"person": person}
-    obs = [K.observation((1.0 + 0.05 * k, 4.0, 0.0), path, step=k, velocity=(0.5, 0.0)) for k in range(n + 5)]
-    planner = make_user("planner")
-    planner.reset(K.scenario(), np.random.default_rng(0))
-    it = iter(obs * 3)
-    out["planner_act_ms"] = 1e3 * _time(lambda: planner.act(next(it)), n)
-    # the lidar clearance input of a model with clearance: true, on a 180-ray scan that sees a wall ahead
+    # every observation with a 180-ray scan that sees a wall ahead (what a clearance: true model reads)
     import dataclasses
 
     from style_models.base import clearance
 
     angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
     wall = np.where(np.abs(angles) < 0.6, 1.5 / np.maximum(np.cos(angles), 1e-3), 8.0)
-    seen = dataclasses.replace(obs[0], scan=wall, scan_angles=angles)
-    out["clearance_ms"] = 1e3 * _time(lambda: clearance(seen), n)
+    obs = [dataclasses.replace(K.observation((1.0 + 0.05 * k, 4.0, 0.0), path, step=k, velocity=(0.5, 0.0)),
+                               scan=wall, scan_angles=angles) for k in range(n + 5)]
+    planner = make_user("planner")
+    planner.reset(K.scenario(), np.random.default_rng(0))
+    it = iter(obs * 3)
+    out["planner_act_ms"] = 1e3 * _time(lambda: planner.act(next(it)), n)
+    out["clearance"] = bool(model.cfg.clearance)
+    out["history"] = int(model.cfg.history)
+    out["clearance_ms"] = 1e3 * _time(lambda: clearance(obs[0]), n)
     for threads in (1, os.cpu_count() or 1):
         torch.set_num_threads(threads)
         user = LordUser(model, card, person_code(model, card, person, "bench"))
@@ -129,7 +131,8 @@ def training(demos: str | None, quick: bool) -> dict:
     from style_models.lord.pretrained import SETTINGS
 
     loop_scenes = 2 if quick else 4
-    keys = ("gen_hidden", "sigma_min", "dagger_rounds", "code_noise", "driver_code_lr")
+    keys = ("gen_hidden", "sigma_min", "dagger_rounds", "code_noise", "driver_code_lr", "history",
+            "clearance", "clearance_dropout")
     shipped = {k: SETTINGS[k] for k in keys}
     cfg = LordConfig(**shipped, stage1_epochs=2, stage2_epochs=2, driver_epochs=2, eval_seeds=0,
                      dagger_epochs=2, dagger_scenes=loop_scenes)
@@ -181,8 +184,8 @@ def main() -> int:
         f"{inf[f'driver_on_params_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 64, per step | {inf['driver_batch64_ms_per_step_threads1']:.4f} ms | "
         f"{inf[f'driver_batch64_ms_per_step_threads{c}']:.4f} ms |",
-        f"| lidar clearance input (`clearance: true` models only; 180 rays) | {inf['clearance_ms']:.3f} ms "
-        "| |",
+        f"| lidar clearance input (`clearance: true` models only; 180 rays; inside the `act` row when "
+        f"the model has it) | {inf['clearance_ms']:.3f} ms | |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
         "",
         f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 (the code's "
@@ -192,8 +195,9 @@ def main() -> int:
         "with the constants made at every call and "
         f"{inf['driver_on_params_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker than "
         "with them made once but on the parameters themselves; target 0.5 ms per "
-        f"step at batch 1 on one thread (a `clearance: true` model adds the clearance row: "
-        f"{inf['act_ms_threads1'] + inf['clearance_ms']:.3f} ms). "
+        f"step at batch 1 on one thread (this model: {inf['history']} steps of history, "
+        + ("the lidar clearance included in its act" if inf["clearance"] else "no lidar clearance input")
+        + "). "
         f"Checkpoint {res['checkpoint_mb']:.1f} MB (target 20 MB).",
         "",
         "Training, seconds per epoch on one thread ("

@@ -3,9 +3,8 @@
     python -m style_models.lord.pretrained                     # record the persons if missing, then train
     python -m style_models.lord.pretrained --seed 1 --out runs/lord-s1   # the second training seed
     python -m style_models.lord.pretrained --no-population --out runs/six   # the six persons alone
-    python -m style_models.lord.pretrained --clearance --demos data/lord-persons-c \
-        --population data/lord-population-c --training data/lord-training-c --out runs/clear-s0
-                                                               # the driver sees the lidar too
+    python -m style_models.lord.pretrained --no-clearance --history 20 --out runs/blind
+                                        # the recipe before session 12: no lidar, 20 steps of history
 
 It records eleven built-in synthetic persons on 40 scenes each (10 held
 out; seed 1) into ``data/lord-persons``, and the thirteen persons of the
@@ -29,7 +28,11 @@ users drive the training scenes with their synthetic demonstrators as
 shadow experts; ``style_models.lord.dagger``), and let the driver's
 likelihood move the person codes (``driver_code_lr``), which pulls the
 crowded Stage-1 codes apart, with a code encoder refitted to the moved
-codes at the end (``code_encoder_epochs``).
+codes at the end (``code_encoder_epochs``). Since session 12 the driver
+sees 40 steps of history and the lidar clearance (``clearance``, the free
+distance ahead and the nearest hit: what the synthetic persons slow and wait
+on), hidden in a quarter of its training samples (``clearance_dropout``) so
+that demonstrations recorded without a lidar still give a new person's code.
 Everything is explained, with what it bought, in docs/style-model.md.
 """
 
@@ -49,7 +52,7 @@ SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
 SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
             "sigma_min": 2e-4, "dagger_rounds": 1, "code_noise": 0.03, "driver_code_lr": 1.0,
-            "code_encoder_epochs": 5}
+            "code_encoder_epochs": 5, "history": 40, "clearance": True, "clearance_dropout": 0.25}
 #: The training population (``style_models.synthetic.POPULATION``), recorded apart on the same scenes.
 POPULATION = list(_POPULATION)
 OUT = Path(__file__).resolve().parent.parent / "pretrained"
@@ -93,16 +96,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="recording and closed-loop worker processes (default: all cores; the numbers do not "
                    "depend on it)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy machine)")
-    p.add_argument("--clearance", action="store_true",
-                   help="the driver also sees the lidar clearance (clearance: true; needs datasets that hold "
-                   "the clearance field, e.g. new --demos/--population/--training directories recorded "
-                   "by this version; not the shipped recipe: a new person's code then needs demonstrations with the "
-                   "field too; docs/style-model.md, 'Seeing the obstacles')")
-    p.add_argument("--history", type=int, default=None, metavar="N",
-                   help="control steps of history the driver sees (default: LordConfig's, 20)")
-    p.add_argument("--clearance-dropout", type=float, default=0.0, metavar="P",
-                   help="with --clearance: hide the clearance in a fraction P of the driver's training "
-                   "samples (clearance_dropout), so that demonstrations without the field still fit a code")
+    p.add_argument("--no-clearance", action="store_true",
+                   help="the driver does not see the lidar clearance (clearance: false, the recipe before "
+                   "session 12; the only way to train on datasets recorded before the clearance field)")
+    p.add_argument("--history", type=int, default=SETTINGS["history"], metavar="N",
+                   help="control steps of history the driver sees (default: %(default)s)")
+    p.add_argument("--clearance-dropout", type=float, default=SETTINGS["clearance_dropout"], metavar="P",
+                   help="the fraction of the driver's training samples whose clearance is hidden "
+                   "(clearance_dropout), so that demonstrations without the field still fit a code "
+                   "(default: %(default)s; 0: the field is required everywhere)")
     args = p.parse_args(argv)
     import torch
 
@@ -123,9 +125,8 @@ def main(argv: list[str] | None = None) -> int:
 
     demos = parts[0][0] if len(parts) == 1 else merge(Path(args.training), [d for d, _ in parts])
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
-                "seed": args.seed, **({"clearance": True} if args.clearance else {}),
-                **({"clearance_dropout": args.clearance_dropout} if args.clearance_dropout else {}),
-                **({"history": args.history} if args.history else {})}
+                "seed": args.seed, "history": args.history, "clearance": not args.no_clearance,
+                "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0
