@@ -43,12 +43,12 @@ def training_steps(card: dict, steps: int, repeats: int) -> dict:
 
     from style_models.fidelity.baselines import ENC_FEATURES, _nets, baseline_config
     from style_models.lord import head
-    from style_models.lord.features import NOW, ROW
+    from style_models.lord.features import driver_width
 
     torch.set_num_threads(1)
     base = baseline_config(card["config"])
     persons = len(card["persons"]) + len(card["config"].get("population", []))
-    width = base["history"] * ROW + NOW
+    width = driver_width(base["history"], base.get("clearance", False))
     g = torch.Generator().manual_seed(0)
     b = base["batch"]
     x = torch.randn(b, width, generator=g)

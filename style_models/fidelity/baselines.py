@@ -190,6 +190,8 @@ def baseline_config(lord_config: dict[str, Any], **kw: Any) -> dict[str, Any]:
     if g("clearance", False):  # only then: a baseline trained before the field existed is reused as it was
         cfg["clearance"] = True
     cfg.update(kw)
+    if not cfg.get("clearance", True):  # ``clearance=False`` (demonstrations without the field)
+        del cfg["clearance"]
     return cfg
 
 

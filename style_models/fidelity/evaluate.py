@@ -588,7 +588,13 @@ def evaluate(
     from style_models.lord.config import LordConfig
 
     digest = demos.content_hash()
-    extra = {"epochs": baseline_epochs} if baseline_epochs else {}
+    extra: dict[str, Any] = {"epochs": baseline_epochs} if baseline_epochs else {}
+    with_lidar = any(c["config"].get("clearance") for _, _, c in loaded)
+    if baselines and with_lidar and "clearance" not in demos.arrays:
+        # a LORD model with clearance_dropout fits codes from such data; a baseline would need the field
+        extra["clearance"] = False
+        _log(stream, "the demonstrations have no 'clearance' field: the baselines are trained without the "
+                     "lidar input (the LORD models see it in the loop)")
     pending: list[tuple[Path, dict[str, Any]]] = []  # LORD seeds to train: (dir, config)
     if train_seeds > len(loaded):
         base_cfg = dict(loaded[0][2]["config"])

@@ -8,6 +8,7 @@ new person, K = 1, 3 and both baselines; the tests read its outputs.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -469,6 +470,31 @@ def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a
     assert {"lord:steady", "bc:steady", "lord@k1:tremor", "bc@k1:tremor"} <= set(fig["summary"])
     bc = json.loads((tmp_path / "out" / "baselines" / "model0" / "bc" / "model.json").read_text())
     assert bc["persons"] == ["steady", "weaver"]  # the same data as the model, population included
+
+
+def test_a_clearance_model_is_evaluated_on_demonstrations_without_the_field(demos_dir, tmp_path):
+    """The shipped kind of model (clearance_dropout) on a user's recordings without a lidar: the LORD
+    few-shot code is fitted with the clearance hidden, the baselines train without the input."""
+    from style_models.lord.config import LordConfig
+    from style_models.lord.train import train
+
+    cfg = LordConfig.tiny(persons=["steady", "weaver"], clearance=True, clearance_dropout=0.25,
+                          stage1_epochs=2, stage2_epochs=2, driver_epochs=2)
+    train(demos_dir, tmp_path / "m", cfg, stream=None, evaluate=False)
+    d = Demonstrations.load(demos_dir)
+    assert "clearance" in d.arrays
+    Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
+                   {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split, "user": d.user,
+                    "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
+                   info=d.info).save(tmp_path / "bare")
+    log = io.StringIO()
+    fig = evaluate([tmp_path / "m"], tmp_path / "bare", tmp_path / "out", scenes=1, seeds=1,
+                   unseen=["tremor"], ks=(1,), baselines=("bc",), new_persons=(), window=WINDOW, prefix=WINDOW,
+                   horizon=20, per_person=1, baseline_epochs=2, plots=False, stream=log)
+    assert "no 'clearance' field: the baselines are trained without the lidar input" in log.getvalue()
+    assert {"lord:steady", "bc:steady", "lord@k1:tremor", "bc@k1:tremor"} <= set(fig["summary"])
+    bc = json.loads((tmp_path / "out" / "baselines" / "model0" / "bc" / "model.json").read_text())
+    assert "clearance" not in bc["config"]
 
 
 def test_rows_recorded_beside_the_training_equal_a_recording_made_alone(run, demos_dir, model_dir):
