@@ -60,6 +60,7 @@ def inference(model_dir: str | None, n: int) -> dict:
     from style_models.base import clearance
 
     angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
+    angles.setflags(write=False)  # as the world hands them out (style_models.base caches their cos, sin)
     wall = np.where(np.abs(angles) < 0.6, 1.5 / np.maximum(np.cos(angles), 1e-3), 8.0)
     obs = [dataclasses.replace(K.observation((1.0 + 0.05 * k, 4.0, 0.0), path, step=k, velocity=(0.5, 0.0)),
                                scan=wall, scan_angles=angles) for k in range(n + 5)]

@@ -97,10 +97,26 @@ def lookahead_point(obs: Observation, distance: float) -> np.ndarray:
     return np.asarray(pts[-1], dtype=float)
 
 
+#: ``(angles, cos, sin)`` of the last read-only angle array seen (a lidar's rays do not move: the world hands
+#: out one read-only array; the array is kept, so its ``id`` is not reused while it is here).
+_TRIG: list[Any] = [None, None, None]
+
+
+def _cos_sin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(a), sin(a)``, computed once per read-only array (the same bits as computing them each time)."""
+    if a is _TRIG[0]:
+        return _TRIG[1], _TRIG[2]
+    c, s = np.cos(a), np.sin(a)
+    if not a.flags.writeable:
+        _TRIG[:] = a, c, s
+    return c, s
+
+
 def _scan_points(r: np.ndarray, a: np.ndarray, origin: Any) -> tuple[np.ndarray, np.ndarray]:
     """Hit points of ranges ``r`` at angles ``a`` from ``origin``, in the chair frame (origin: the pose)."""
     ox, oy = (float(v) for v in origin) if origin is not None else (0.0, 0.0)
-    return ox + r * np.cos(a), oy + r * np.sin(a)
+    c, s = _cos_sin(a)
+    return ox + r * c, oy + r * s
 
 
 def _free_in_corridor(hits: tuple[np.ndarray, np.ndarray], half_width: float, front: float) -> float | None:
@@ -160,8 +176,8 @@ def scan_clearance(ranges: np.ndarray, angles: np.ndarray, origin: Any, profile:
     hits = _scan_points(ranges, np.asarray(angles, dtype=float), origin)
     free = _free_in_corridor(hits, corridor_half_width(profile), profile.front_overhang)
     near = float(np.min(np.hypot(*hits))) - profile.inscribed_radius
-    out = np.array([CLEARANCE_MAX if free is None else free, near], dtype=float)
-    return np.clip(out, 0.0, CLEARANCE_MAX)
+    # clipped to [0, CLEARANCE_MAX] (np.clip's bits, without its cost on two numbers)
+    return np.array([min(max(v, 0.0), CLEARANCE_MAX) for v in (CLEARANCE_MAX if free is None else free, near)])
 
 
 def to_chair_frame(pose: np.ndarray, p: np.ndarray) -> tuple[float, float]:
