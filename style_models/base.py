@@ -177,7 +177,8 @@ def scan_clearance(ranges: np.ndarray, angles: np.ndarray, origin: Any, profile:
     free = _free_in_corridor(hits, corridor_half_width(profile), profile.front_overhang)
     near = float(np.min(np.hypot(*hits))) - profile.inscribed_radius
     # clipped to [0, CLEARANCE_MAX] (np.clip's bits, without its cost on two numbers)
-    return np.array([min(max(v, 0.0), CLEARANCE_MAX) for v in (CLEARANCE_MAX if free is None else free, near)])
+    ahead = CLEARANCE_MAX if free is None else free
+    return np.array([min(max(v, 0.0), CLEARANCE_MAX) for v in (ahead, near)])
 
 
 def to_chair_frame(pose: np.ndarray, p: np.ndarray) -> tuple[float, float]:
