@@ -68,3 +68,11 @@ def dataset(
         for i, (n, lab, sp) in enumerate(zip(lengths, labels, splits, strict=True))
     ]
     return Demonstrations.from_episodes(eps, dt=0.1, info={"seed": 3})
+
+
+def without_clearance(d: Demonstrations) -> Demonstrations:
+    """``d`` without its clearance field (as recorded before it, or imported without a lidar)."""
+    return Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
+                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
+                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
+                          info=d.info)

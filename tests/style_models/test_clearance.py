@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import sm_kinematic as K
+from sm_data import without_clearance
 
 from harness.errors import DataError
 from style_models.base import CLEARANCE_MAX, BaseConfig, BaseController, clearance
@@ -88,7 +89,7 @@ def test_a_recorded_frame_holds_the_clearance_seen_with_its_plan(cluttered):
     assert "clearance" in sub.arrays
     w = sub.windows(5, 1, pad=4)
     np.testing.assert_array_equal(w.frames["clearance"][:4], np.repeat(sub.episode(0).clearance[:1], 4, 0))
-    bare = bare_copy(d)
+    bare = without_clearance(d)
     assert bare.content_hash() != d.content_hash()
     assert bare.episode(0).clearance is None
     # a dataset without it (recorded before it, or imported) still loads and windows
@@ -141,7 +142,7 @@ def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
-    bare_copy(Demonstrations.load(cluttered[0])).save(tmp_path / "bare")
+    without_clearance(Demonstrations.load(cluttered[0])).save(tmp_path / "bare")
     for drop in (0.0, 0.3):  # with the dropout too: a driver trained without ever seeing the field
         with pytest.raises(DataError, match="no 'clearance' field.*needs it to train; record them again"):
             train(tmp_path / "bare", tmp_path / "m", LordConfig.tiny(clearance=True, clearance_dropout=drop),
@@ -150,14 +151,6 @@ def test_a_clearance_driver_refuses_demonstrations_recorded_without_it(cluttered
     card = train(tmp_path / "bare", tmp_path / "m2", LordConfig.tiny(stage1_epochs=1, stage2_epochs=1,
                                                                       driver_epochs=1), stream=None)
     assert card["persons"]
-
-
-def bare_copy(d):
-    """``d`` without its clearance field (as recorded before it, or imported without a lidar)."""
-    return Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
-                          {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split,
-                           "user": d.user, "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
-                          info=d.info)
 
 
 def test_a_clearance_optional_driver_fits_a_code_from_demonstrations_without_it(cluttered, tmp_path):
@@ -169,7 +162,7 @@ def test_a_clearance_optional_driver_fits_a_code_from_demonstrations_without_it(
     from style_models.lord.user import embed_demos
 
     d = Demonstrations.load(cluttered[0])
-    bare = bare_copy(d.select(d.label == "weaver"))
+    bare = without_clearance(d.select(d.label == "weaver"))
     with pytest.raises(ValueError, match="clearance_dropout 0.3 hides an input the driver does not have"):
         LordConfig.tiny(clearance_dropout=0.3)
     kw = dict(stage1_epochs=2, stage2_epochs=2, driver_epochs=2)

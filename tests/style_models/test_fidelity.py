@@ -475,6 +475,8 @@ def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a
 def test_a_clearance_model_is_evaluated_on_demonstrations_without_the_field(demos_dir, tmp_path):
     """The shipped kind of model (clearance_dropout) on a user's recordings without a lidar: the LORD
     few-shot code is fitted with the clearance hidden, the baselines train without the input."""
+    from sm_data import without_clearance
+
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
@@ -483,10 +485,7 @@ def test_a_clearance_model_is_evaluated_on_demonstrations_without_the_field(demo
     train(demos_dir, tmp_path / "m", cfg, stream=None, evaluate=False)
     d = Demonstrations.load(demos_dir)
     assert "clearance" in d.arrays
-    Demonstrations({k: v for k, v in d.arrays.items() if k != "clearance"}, d.offsets,
-                   {"goal": d.goal, "label": d.label, "scene": d.scene, "split": d.split, "user": d.user,
-                    "end_reason": d.end_reason, "seed": d.seed}, d.meta, dt=d.dt,
-                   info=d.info).save(tmp_path / "bare")
+    without_clearance(d).save(tmp_path / "bare")
     log = io.StringIO()
     fig = evaluate([tmp_path / "m"], tmp_path / "bare", tmp_path / "out", scenes=1, seeds=1,
                    unseen=["tremor"], ks=(1,), baselines=("bc",), new_persons=(), window=WINDOW, prefix=WINDOW,
