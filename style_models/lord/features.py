@@ -101,20 +101,36 @@ def driver_features(
     pts = to_frame(np.concatenate([pose[..., :2], plan[:, :, [0, -1]].reshape(B, 2 * H, 2), plan[:, -1],
                                    preview, goal[:, None, :2]], axis=1), anchor)
     a, b, c = H, 3 * H, 3 * H + plan.shape[2]
-    xy, ends = pts[:, :a], pts[:, a:b].reshape(B, H, 4)
+    n_plan, n_prev = 2 * plan.shape[2], 2 * preview.shape[1]
+    n_clear = 0 if clearance is None else clearance.shape[1]
+    # written into the float32 result part by part (each cast as ``astype`` casts: the same bits as one
+    # concatenation, without the float64 copies; ~15 us of a ~0.1 ms call at batch 1)
+    out = np.empty((B, H * ROW + n_plan + n_prev + n_clear + 5), np.float32)
+    rows = out[:, : H * ROW].reshape(B, H, ROW)
+    rows[..., 0:2] = pts[:, :a]
     dth = pose[..., 2] - anchor[:, None, 2]
-    rows = np.concatenate(
-        [xy, np.cos(dth)[..., None], np.sin(dth)[..., None], velocity, joystick, ends], axis=-1
-    ).reshape(B, H * ROW)
-    now_plan = pts[:, b:c].reshape(B, 20)
-    now_prev = pts[:, c : c + preview.shape[1]].reshape(B, 16)
+    rows[..., 2] = np.cos(dth)
+    rows[..., 3] = np.sin(dth)
+    rows[..., 4:6] = velocity
+    rows[..., 6:8] = joystick
+    rows[..., 8:12] = pts[:, a:b].reshape(B, H, 4)
+    k = H * ROW
+    out[:, k : k + n_plan] = pts[:, b:c].reshape(B, n_plan)
+    k += n_plan
+    out[:, k : k + n_prev] = pts[:, c : c + preview.shape[1]].reshape(B, n_prev)
+    k += n_prev
+    if clearance is not None:
+        out[:, k : k + n_clear] = clearance
+        k += n_clear
     g = pts[:, -1]
-    dist = np.hypot(g[:, 0], g[:, 1])
     bearing = np.arctan2(g[:, 1], g[:, 0])
     gh = goal[:, 2] - anchor[:, 2]
-    now = np.stack([np.minimum(dist, 5.0), np.cos(bearing), np.sin(bearing), np.cos(gh), np.sin(gh)], axis=1)
-    parts = [rows, now_plan, now_prev, now] if clearance is None else [rows, now_plan, now_prev, clearance, now]
-    return np.concatenate(parts, axis=1).astype(np.float32)
+    out[:, k] = np.minimum(np.hypot(g[:, 0], g[:, 1]), 5.0)
+    out[:, k + 1] = np.cos(bearing)
+    out[:, k + 2] = np.sin(bearing)
+    out[:, k + 3] = np.cos(gh)
+    out[:, k + 4] = np.sin(gh)
+    return out
 
 
 def no_clearance_error(what: str, fix: str) -> DataError:

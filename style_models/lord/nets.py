@@ -139,6 +139,26 @@ class Driver(nn.Module):
             h = h + layer.apply(h, scale, beta, lin)
         return F.linear(h, *weights[-1]).view(-1, 2, self.nc)
 
+    def step(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
+        """:meth:`run_joined` for a control step, under ``torch.inference_mode`` with frozen constants.
+
+        The same operations in the same order, so the same bits (tested), but in
+        place and through torch's functions directly: 1.3-1.4x quicker at batch
+        1, where a call is mostly per-operation overhead (an ad-hoc timing,
+        ~100 against ~140 us; bench/lord.py times the whole ``act``).
+        """
+        _, mods, weights = consts
+        norm = self.layers[0].norm
+        shape, eps = norm.normalized_shape, norm.eps
+        silu, linear = torch._C._nn.silu, torch._C._nn.linear
+        h = silu(linear(xs, *weights[0]))
+        for (scale, beta), (w, b) in zip(mods, weights[1:-1], strict=True):
+            n = torch.layer_norm(linear(h, w, b), shape, None, None, eps)
+            n.mul_(scale).add_(beta)
+            torch._C._nn.silu_(n)
+            h.add_(n)
+        return linear(h, *weights[-1]).view(-1, 2, self.nc)
+
     def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
         return self.run(x, self.constants(style))

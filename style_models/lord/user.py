@@ -227,7 +227,7 @@ class LordUser:
                 if self._consts is None:
                     self._consts = self.model.drive_constants(self._style, frozen=True)
                     self._step_in = _StepInput(self.model, self._consts[0])
-                return self.model.driver.run_joined(self._step_in(x), self._consts).numpy().astype(np.float64)
+                return self.model.driver.step(self._step_in(x), self._consts).numpy().astype(np.float64)
         with torch.no_grad():
             s = self._style if style is None else style
             xt = torch.from_numpy(x)
