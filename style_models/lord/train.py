@@ -17,12 +17,21 @@ they would have done at every state reached, and the driver trains
 ``dagger_epochs`` more epochs on the demonstrations plus the answers near
 the goal. The answers are kept in ``OUT/dagger_data.npz`` until training
 ends, so a resumed run does not drive again.
+
+With ``jobs`` > 1 Stage 2 runs in a thread beside the driver's epochs
+(``Beside``): the two share nothing they change (Stage 2 trains the
+generator and the encoders against the Stage-1 codes, kept aside; the
+driver trains itself and the codes), so the model is the same, bit for
+bit, as one trained stage after stage, and the training ~100 s shorter
+on two cores. An interruption during that time runs Stage 2 again from
+the start when resumed.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -164,6 +173,7 @@ class Trainer:
         self.elapsed = 0.0
         self.opt: Any = None
         self.opt_stage = ""
+        self.beside: Beside | None = None  # Stage 2 in a thread beside the driver (jobs > 1)
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -216,13 +226,16 @@ class Trainer:
         state = {f"model.{k}": v for k, v in self.model.state_dict().items()}
         state["content"] = self.content.detach().clone()
         state["generator_state"] = self.gen.get_state()
+        beside = self.beside
+        if beside is not None and not beside.finished:  # Stage 2 runs again from its start if resumed
+            state.update({f"beside.{k}": v for k, v in beside.start.items()})
         tmp = self.out / (STATE_PT + ".tmp")
         torch.save({"tensors": state, "optimizer": self.opt.state_dict(), "done": self.done}, tmp)
         os.replace(tmp, self.out / STATE_PT)
         write_json(self.out / STATE_JSON, {
             "done": self.done, "optimizer_stage": self.opt_stage, "config": self.cfg.model_dump(),
             "dataset_hash": self.hash, "losses": self.losses, "elapsed_s": self.elapsed,
-            "dagger": self.dagger,
+            "dagger": self.dagger, "stage2_beside": beside is not None and not beside.finished,
         })
 
     def load_state(self) -> bool:
@@ -259,6 +272,10 @@ class Trainer:
         self.opt_stage = meta["optimizer_stage"]
         self.opt = self.make_opt(self.opt_stage)
         self.opt.load_state_dict(blob["optimizer"])
+        if meta.get("stage2_beside"):  # interrupted while Stage 2 ran beside the driver: again from its start
+            start = {k[7:]: v for k, v in t.items() if k.startswith("beside.")}
+            self.losses["stage2"] = []
+            self.beside = Beside(self, start)
         return True
 
     def log(self, text: str) -> None:
@@ -276,9 +293,17 @@ class Trainer:
         ran = 0
         while self.done < self.total:
             if max_epochs is not None and ran >= max_epochs:
+                if self.beside is not None:
+                    self.beside.stop()
                 return False
             stage, e = self.stage_of(self.done)
             n = self.epochs[stage]
+            if stage == "stage2" and e == 0 and self.jobs > 1:  # the whole stage beside the driver's epochs
+                self.beside = Beside(self, Beside.snapshot(self))
+                self.done += n
+                continue
+            if stage not in ("stage2", "driver"):
+                self._join_beside()
             if stage == "dagger":  # rounds of dagger_epochs, each after driving the scenes once
                 n = self.cfg.dagger_epochs
                 r, e = divmod(e, n)
@@ -306,8 +331,19 @@ class Trainer:
             bar = int(24 * self.done / self.total)
             terms = "  ".join(f"{k} {v:.4g}" for k, v in loss.items() if k != "seconds")
             self.log(f"[{'#' * bar}{'.' * (24 - bar)}] {stage} {e + 1}/{n}  {terms}  ({dt:.1f}s)")
+        self._join_beside()
         self.model.eval()
         return True
+
+    def _join_beside(self) -> None:
+        """Wait for Stage 2 beside the driver (the wait counts in the training time), take its results."""
+        if self.beside is None:
+            return
+        t0 = time.perf_counter()
+        self.beside.join()
+        self.elapsed += time.perf_counter() - t0
+        self.beside = None
+        self.save_state()
 
     # ------------------------------------------------------------------ closed-loop rounds
 
@@ -409,24 +445,30 @@ class Trainer:
             code_std = float(self.content.std(0).mean())
         return {"recon": tot / n, "content_sq": pen / n, "content_std": code_std}
 
-    def epoch_stage2(self) -> dict[str, float]:
-        """Eq. 2: encoders regress the Stage-1 codes; G reconstructs all X frames from them."""
+    def epoch_stage2(self, opt: Any = None, gen: Any = None, styles: Any = None) -> dict[str, float]:
+        """Eq. 2: encoders regress the Stage-1 codes; G reconstructs all X frames from them.
+
+        ``opt``, ``gen``, ``styles``: the optimiser, generator and Stage-1 codes to use (default the run's;
+        ``Beside`` passes its own).
+        """
         import torch
 
         m, c, d = self.model, self.cfg, self.data
+        opt = self.opt if opt is None else opt
+        styles = m.styles.detach() if styles is None else styles
         sums = np.zeros(3)
-        for idx in self._batches(len(d.windows)):
+        for idx in self._batches(len(d.windows), gen):
             w = m.norm_window(d.windows[idx])
             x = m.masked(w)
             s = m.style_encoder(x)
             k = m.content_encoder(x)
             rec = torch.nn.functional.mse_loss(m.generator(s, k), w)
-            ls = torch.nn.functional.mse_loss(s, m.styles[d.wy[idx]].detach())
+            ls = torch.nn.functional.mse_loss(s, styles[d.wy[idx]])
             lc = torch.nn.functional.mse_loss(k, self.content[idx].detach())
             loss = rec + c.stage2_weight * (ls + lc)
-            self.opt.zero_grad()
+            opt.zero_grad()
             loss.backward()
-            self.opt.step()
+            opt.step()
             sums += np.array([rec.item(), ls.item(), lc.item()]) * len(idx)
         sums /= len(d.windows)
         return {"recon": sums[0], "style": sums[1], "content": sums[2]}
@@ -488,6 +530,88 @@ class Trainer:
         return {"nll": tot / len(d.x)}
 
 
+class Beside:
+    """Stage 2 in a thread while the main loop trains the driver (``Trainer.run`` with ``jobs`` > 1).
+
+    It starts from ``start`` (:meth:`snapshot`: the Stage-1 codes, the
+    generator's weights after Stage 1, the encoders' and the run's random
+    generator as Stage 2 finds them) and draws from its own copy of that
+    generator, while the run's generator is moved on past Stage 2's draws:
+    every number as in a run that does Stage 2 first. Torch runs each
+    thread's operations on the thread itself (one intra-op thread), so the
+    two use a core each.
+    """
+
+    MODULES = ("generator", "style_encoder", "content_encoder")
+
+    def __init__(self, tr: Trainer, start: dict[str, Any]) -> None:
+        import torch
+
+        self.tr = tr
+        self.start = start
+        self.finished = False
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        m = tr.model
+        with torch.no_grad():  # the stage's modules as Stage 1 left them (a resumed run: as saved then)
+            for name in self.MODULES:
+                mod = getattr(m, name)
+                pre = name + "."
+                mod.load_state_dict({k[len(pre) :]: v for k, v in start.items() if k.startswith(pre)})
+        self.gen = torch.Generator()
+        self.gen.set_state(start["gen"])
+        self.thread = threading.Thread(target=self._run, name="lord-stage2", daemon=True)
+        self.thread.start()
+
+    @classmethod
+    def snapshot(cls, tr: Trainer) -> dict[str, Any]:
+        """What Stage 2 starts from; moves the run's generator past the stage's draws (a shuffle an epoch)."""
+        import torch
+
+        m = tr.model
+        start = {"styles": m.styles.detach().clone(), "gen": tr.gen.get_state()}
+        for name in cls.MODULES:
+            weights = getattr(m, name).state_dict()
+            start.update({f"{name}.{k}": v.detach().clone() for k, v in weights.items()})
+        for _ in range(tr.epochs["stage2"]):
+            torch.randperm(len(tr.data.windows), generator=tr.gen)
+        return start
+
+    def _run(self) -> None:
+        tr = self.tr
+        try:
+            opt = tr.make_opt("stage2")
+            n = tr.epochs["stage2"]
+            losses = []
+            for e in range(n):
+                if self._stop.is_set():
+                    return
+                f = _lr_factor(e, n)
+                for g in opt.param_groups:
+                    g["lr"] = g["base_lr"] * f
+                t0 = time.perf_counter()
+                loss = tr.epoch_stage2(opt, self.gen, self.start["styles"])
+                loss["seconds"] = time.perf_counter() - t0
+                losses.append(loss)
+                terms = "  ".join(f"{k} {v:.4g}" for k, v in loss.items() if k != "seconds")
+                tr.log(f"  stage2 {e + 1}/{n} (beside the driver)  {terms}  ({loss['seconds']:.1f}s)")
+            tr.losses["stage2"] = losses
+            self.finished = True
+        except BaseException as e:  # re-raised in the main thread by join()
+            self.error = e
+
+    def stop(self) -> None:
+        """Stop after the epoch in progress (an interrupted run: Stage 2 runs again when resumed)."""
+        self._stop.set()
+        self.thread.join()
+
+    def join(self) -> None:
+        """Wait for the stage; its error, if any, raised here."""
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+
+
 def train(
     demos: str | Path | Demonstrations,
     out: str | Path,
@@ -513,7 +637,8 @@ def train(
             with ``cfg.eval_seeds > 0``).
         keep_state: keep ``train_state.*`` after training.
         on_done: called with the trainer at the end (tests, benchmarks).
-        jobs: worker processes of the closed-loop rounds (the numbers do not depend on it).
+        jobs: worker processes of the closed-loop rounds; more than 1 also runs Stage 2 in a thread beside
+            the driver's epochs (``Beside``). The numbers do not depend on it.
     """
     cfg = cfg or LordConfig()
     out = Path(out)

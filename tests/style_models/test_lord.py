@@ -244,6 +244,11 @@ def test_model_card_holds_config_hash_persons_losses_time(trained, demos_dir):
     assert not (out / "train_state.pt").exists()
 
 
+def _without_seconds(losses):
+    """A card's per-stage losses without their timings (what a repeated run must give again)."""
+    return {s: [{k: v for k, v in r.items() if k != "seconds"} for r in rs] for s, rs in losses.items()}
+
+
 def test_interrupted_training_resumes_to_the_same_numbers(demos_dir, tmp_path):
     cfg = LordConfig.tiny(stage1_epochs=4, stage2_epochs=3, driver_epochs=3)
     a, b = tmp_path / "a", tmp_path / "b"
@@ -257,8 +262,40 @@ def test_interrupted_training_resumes_to_the_same_numbers(demos_dir, tmp_path):
         assert torch.equal(sa[k], sb[k]), k
     la = json.loads((a / "model.json").read_text())["losses"]
     lb = json.loads((b / "model.json").read_text())["losses"]
-    strip = lambda ls: {s: [{k: v for k, v in r.items() if k != "seconds"} for r in rs] for s, rs in ls.items()}  # noqa: E731
-    assert strip(la) == strip(lb)
+    assert _without_seconds(la) == _without_seconds(lb)
+
+
+def test_stage2_beside_the_driver_gives_the_same_model_also_when_interrupted(demos_dir, tmp_path):
+    """jobs > 1: Stage 2 in a thread beside the driver's epochs; the same bits as stage after stage."""
+    # the driver moves the codes (driver_code_lr), Stage 2 must regress them as Stage 1 left them
+    cfg = LordConfig.tiny(stage1_epochs=3, stage2_epochs=40, driver_epochs=4, code_encoder_epochs=2,
+                          driver_code_lr=1.0)
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    lines: list[str] = []
+
+    class Stream:
+        def write(self, text):
+            lines.append(text)
+
+        def flush(self):
+            pass
+
+    train(demos_dir, a, cfg, stream=None, evaluate=False)
+    train(demos_dir, b, cfg, stream=Stream(), evaluate=False, jobs=2)
+    assert any("stage2 40/40 (beside the driver)" in x for x in lines)
+    # stopped after the first driver epoch, while Stage 2 (40 epochs) is still running beside it
+    stop = cfg.stage1_epochs + 1
+    assert train(demos_dir, c, cfg, stream=None, evaluate=False, max_epochs=stop, jobs=2) is None
+    state = json.loads((c / "train_state.json").read_text())
+    assert state["stage2_beside"] and state["losses"]["stage2"] == [] and len(state["losses"]["driver"]) == 1
+    train(demos_dir, c, cfg, stream=None, evaluate=False, jobs=2)
+    sa = torch.load(a / "model.pt", weights_only=True)
+    la = _without_seconds(json.loads((a / "model.json").read_text())["losses"])
+    for other in (b, c):
+        so = torch.load(other / "model.pt", weights_only=True)
+        for k in sa:
+            assert torch.equal(sa[k], so[k]), (other.name, k)
+        assert _without_seconds(json.loads((other / "model.json").read_text())["losses"]) == la, other.name
 
 
 def test_a_state_from_another_config_is_refused(demos_dir, tmp_path):
