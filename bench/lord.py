@@ -5,7 +5,8 @@ Inference: the ``lord:<person>`` user's ``act`` on recorded-like observations
 and the driver network alone at batch 1 and batched (64), each against the
 planner user's ``act`` measured in the same run (the baseline: a user that
 costs next to nothing). Training: seconds per epoch of each stage on a small
-dataset recorded here (or ``--demos DIR``). Writes ``bench/results/lord.json``
+dataset recorded here (or ``--demos DIR``), and Stage 2 beside the driver
+(``jobs`` 2) against stage after stage (``jobs`` 1). Writes ``bench/results/lord.json``
 and appends a "## LORD" section to ``docs/performance.md`` (a rerun replaces that section only).
 
     python bench/lord.py [--model DIR] [--demos DIR] [--quick]
@@ -140,9 +141,20 @@ def training(demos: str | None, quick: bool) -> dict:
     card = train(demos, tmp / "model", cfg, stream=None, evaluate=False)
     r = card["dagger"][0]
     episodes = len(card["persons"]) * loop_scenes
+    # Stage 2 beside the driver's epochs (jobs > 1) against stage after stage (jobs 1), the same epochs
+    # (no closed-loop round: its processes would share the two cores); the same bits either way (tested)
+    n = 3 if quick else 8
+    both = cfg.model_copy(update={"stage2_epochs": n, "driver_epochs": n, "dagger_rounds": 0})
+    beside = {}
+    for jobs in (1, 2):
+        c = train(demos, tmp / f"beside{jobs}", both, stream=None, evaluate=False, jobs=jobs)
+        beside[f"jobs{jobs}_s"] = c["training_time_s"]
+    beside["epochs"] = {"stage1": both.stage1_epochs, "stage2": n, "driver": n}
+    beside["ratio"] = beside["jobs1_s"] / beside["jobs2_s"]
     return {"dataset": card["dataset"], "seconds_per_epoch": card["seconds_per_epoch"], "threads": 1,
             "closed_loop": {"episodes": episodes, "seconds": r["seconds"], "driven_steps": r["driven_steps"],
                             "seconds_per_episode": r["seconds"] / episodes, "jobs": 1},
+            "stage2_beside": beside,
             "config": "the shipped model's settings (pretrained.SETTINGS) with 2 epochs a stage"}
 
 
@@ -164,6 +176,7 @@ def main() -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2) + "\n")
     inf, tr = res["inference"], res["training"]
+    bs = tr["stage2_beside"]
     c = os.cpu_count()
     lines = [
         "",
@@ -206,6 +219,11 @@ def main() -> int:
         + ", ".join(f"{k} {v:.2f} s" for k, v in tr["seconds_per_epoch"].items())
         + ". Epochs grow faster than the windows (the shipped model's 62620 windows: stage1 5.0 s an epoch); "
         "its training time is in its model card.",
+        "",
+        "Stage 2 beside the driver's epochs (`jobs` 2, a thread on the second core) against stage after "
+        f"stage (`jobs` 1), {bs['epochs']['stage2']} epochs of each and the same Stage 1, the same bits: "
+        f"{bs['jobs2_s']:.2f} s against {bs['jobs1_s']:.2f} s ({bs['ratio']:.2f}x quicker; at most "
+        "(stage1 + stage2 + driver) / (stage1 + driver)).",
         "",
         f"Closed-loop round (pybullet, one process): {tr['closed_loop']['seconds']:.1f} s for "
         f"{tr['closed_loop']['episodes']} episodes ({tr['closed_loop']['driven_steps']} steps), "

@@ -344,7 +344,10 @@ def _free(il: dict[str, Any], user: str) -> str:
 def format_figures(card: dict[str, Any]) -> str:
     """The model card's figures as Markdown (for docs/style-model.md)."""
     ev = card.get("evaluation", {})
-    lines = [f"Training: {card['training_time_s']:.0f} s on one thread "
+    jobs = int(card.get("training_jobs", 1))
+    how = (f"with {jobs} jobs (the closed-loop round in {jobs} processes, Stage 2 beside the driver)" if jobs > 1
+           else "on one core")
+    lines = [f"Training: {card['training_time_s']:.0f} s {how} "
              f"({card['dataset']['train_windows']} windows, {card['dataset']['driver_samples']} driver samples); "
              f"per epoch: " + ", ".join(f"{k} {v:.1f} s" for k, v in card["seconds_per_epoch"].items()) + "."]
     if "content_code_std" in ev:

@@ -663,6 +663,7 @@ def train(
         },
         "losses": tr.losses,
         "training_time_s": tr.elapsed,
+        "training_jobs": jobs,
         "seconds_per_epoch": {s: float(np.mean([r["seconds"] for r in tr.losses[s]])) for s in STAGES
                               if tr.losses[s]},
     }

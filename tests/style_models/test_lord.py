@@ -281,7 +281,7 @@ def test_stage2_beside_the_driver_gives_the_same_model_also_when_interrupted(dem
             pass
 
     train(demos_dir, a, cfg, stream=None, evaluate=False)
-    train(demos_dir, b, cfg, stream=Stream(), evaluate=False, jobs=2)
+    assert train(demos_dir, b, cfg, stream=Stream(), evaluate=False, jobs=2)["training_jobs"] == 2
     assert any("stage2 40/40 (beside the driver)" in x for x in lines)
     # stopped after the first driver epoch, while Stage 2 (40 epochs) is still running beside it
     stop = cfg.stage1_epochs + 1
