@@ -206,25 +206,30 @@ def train_baseline(
     """Train a baseline on the train episodes of ``persons`` into ``out`` (``model.pt`` + ``model.json``).
 
     A directory already holding a model of the same kind, configuration and
-    dataset is reused as it is.
+    dataset is reused as it is; else one trained before by any evaluation
+    (the cache, :func:`cached_dir`) is copied there; else it is trained, and
+    a copy kept in the cache.
     """
     import torch
 
     out = Path(out)
     digest = demos.content_hash()
-    card_path = out / CARD
-    if card_path.exists() and (out / WEIGHTS).exists():
+    cache = cached_dir(kind, cfg, digest, persons)
+    if _matches(out, kind, cfg, digest, persons):
+        if cache is not None and not _matches(cache, kind, cfg, digest, persons):
+            try:  # one trained before the cache held baselines: kept there for other evaluations too
+                _copy_model(out, cache)
+            except OSError:
+                pass
+        return out
+    if cache is not None and _matches(cache, kind, cfg, digest, persons):
         try:
-            old = json.loads(card_path.read_text())
-            if (
-                old.get("kind") == kind
-                and old.get("config") == cfg
-                and old.get("dataset_hash") == digest
-                and old.get("persons") == persons
-            ):
-                return out
-        except json.JSONDecodeError:
-            pass
+            _copy_model(cache, out)
+            if stream is not None:
+                stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
+            return out
+        except OSError:
+            pass  # an unreadable cache entry: trained again below (and the entry replaced)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     torch.manual_seed(cfg["seed"])
@@ -312,8 +317,60 @@ def train_baseline(
     }
     tmp = out / (CARD + ".tmp")
     tmp.write_text(json.dumps(card, indent=2) + "\n")
-    os.replace(tmp, card_path)
+    os.replace(tmp, out / CARD)
+    if cache is not None:
+        try:
+            _copy_model(out, cache)
+        except OSError as e:
+            from style_models.lord.codecache import _warn_once
+
+            _warn_once(f"{cache.parent}: cannot cache baselines there ({e.strerror}); set SCTEST_CACHE to a "
+                       "writable directory, or SCTEST_CACHE=off")
     return out
+
+
+def _matches(d: Path, kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> bool:
+    """``d`` holds a baseline of this kind, configuration, dataset and persons (its card says so)."""
+    if not (d / CARD).exists() or not (d / WEIGHTS).exists():
+        return False
+    try:
+        old = json.loads((d / CARD).read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return (old.get("kind") == kind and old.get("config") == cfg and old.get("dataset_hash") == digest
+            and old.get("persons") == persons)
+
+
+def cached_dir(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> Path | None:
+    """Where the cache keeps the baseline of these settings: ``$SCTEST_CACHE/baselines/<key>``.
+
+    The key is a hash of the kind, configuration, dataset hash and persons (what decides its weights, bit
+    for bit). None when ``SCTEST_CACHE=off`` (``style_models.lord.codecache.cache_root``).
+    """
+    import hashlib
+
+    from style_models.lord.codecache import cache_root
+
+    root = cache_root()
+    if root is None:
+        return None
+    text = json.dumps({"schema": SCHEMA, "kind": kind, "config": cfg, "dataset_hash": digest,
+                       "persons": persons}, sort_keys=True)
+    return root / "baselines" / hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _copy_model(src: Path, dst: Path) -> None:
+    """``model.pt`` then ``model.json`` from ``src`` into ``dst``, each written whole.
+
+    A reader sees the old or the new file, and the card (checked first) only once the weights are in place.
+    """
+    import shutil
+
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in (WEIGHTS, CARD):
+        tmp = dst / f"{name}.{os.getpid()}.tmp"
+        shutil.copyfile(src / name, tmp)
+        os.replace(tmp, dst / name)
 
 
 _LOADED: dict[tuple[str, float], tuple[Any, dict[str, Any]]] = {}

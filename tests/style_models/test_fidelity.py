@@ -409,12 +409,14 @@ def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_
     assert rollout(Replay(), ep, sc, planner, prefix=len(ep)) is None
 
 
-def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run, demos_dir, tmp_path):
+def test_models_trained_in_parallel_equal_those_trained_one_after_the_other(run, demos_dir, tmp_path,
+                                                                          monkeypatch):
     """`--jobs 2` trained the second LORD seed and the baselines in two processes; same tensors here."""
     from style_models.fidelity.baselines import train_baseline
     from style_models.lord.config import LordConfig
     from style_models.lord.train import train
 
+    monkeypatch.setenv("SCTEST_CACHE", "off")  # trained again here, not copied from the run's cache
     out, _ = run
     made = {"lord": out / "models" / "seed1"} | {b: out / "baselines" / "model0" / b for b in ("bc", "cvae")}
     demos = Demonstrations.load(demos_dir)
@@ -449,6 +451,35 @@ def test_work_run_side_by_side_gives_the_numbers_computed_here(run, demos_dir):
     side, here = _side_by_side(tasks, 2), _side_by_side(tasks, 1)
     assert [r[:2] for r in side] == [r[:2] for r in here]
     assert {r[2] for r in here} == {os.getpid()} and os.getpid() not in {r[2] for r in side}
+
+
+def test_a_baseline_trained_once_is_taken_from_the_cache_by_another_evaluation(demos_dir, tmp_path,
+                                                                              monkeypatch):
+    from style_models.fidelity.baselines import baseline_config, cached_dir, train_baseline
+    from style_models.lord.config import LordConfig
+
+    monkeypatch.setenv("SCTEST_CACHE", str(tmp_path / "cache"))
+    demos = Demonstrations.load(demos_dir)
+    cfg = baseline_config(LordConfig.tiny(driver_epochs=2).model_dump())
+
+    def trained(out, c=cfg):
+        log = io.StringIO()
+        train_baseline("bc", demos, TRAINED, c, tmp_path / out, stream=log)
+        return "bc epoch 1/2" in log.getvalue(), (tmp_path / out / "model.pt").read_bytes()
+
+    ran, first = trained("a")
+    entry = cached_dir("bc", cfg, demos.content_hash(), TRAINED)
+    assert ran and (entry / "model.pt").read_bytes() == first
+    ran, again = trained("b")  # another --out: copied, not trained
+    assert not ran and again == first
+    assert trained("c", {**cfg, "seed": cfg["seed"] + 1})[0]  # another seed is another model
+    (entry / "model.json").write_text("{")  # a broken entry: trained again, the same bits, the entry mended
+    ran, mended = trained("d")
+    assert ran and mended == first and json.loads((entry / "model.json").read_text())["kind"] == "bc"
+    shutil.rmtree(entry)  # a baseline found in its --out goes into the cache too (one trained before it)
+    assert not trained("a")[0] and (entry / "model.pt").read_bytes() == first
+    monkeypatch.setenv("SCTEST_CACHE", "off")
+    assert cached_dir("bc", cfg, demos.content_hash(), TRAINED) is None and trained("e")[0]
 
 
 def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a_class(demos_dir, tmp_path):
