@@ -99,5 +99,6 @@ def add(sub: Any) -> None:
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes of the closed-loop rounds "
-                   "(dagger_rounds; the numbers do not depend on it)")
+                   "(dagger_rounds); 2 or more also trains Stage 2 in a thread beside the driver (the "
+                   "numbers do not depend on it)")
     p.set_defaults(func=cmd_train_lord)
