@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -138,6 +139,7 @@ def record(
     *,
     jobs: int = 1,
     stream: IO[str] | None = None,
+    parts: Path | None = None,
 ) -> Demonstrations | None:
     """Record each ``(spec, params, row)`` on every scene for ``seeds`` seeds, labelled ``row``.
 
@@ -145,6 +147,9 @@ def record(
 
     The same episodes as ``style_models.lord.evaluate.record_users``; with
     ``jobs > 1`` every seed's episodes run in that many worker processes.
+    ``parts``: where each user's episodes of a seed are kept as they are
+    recorded (``parts/<key>/``, :func:`part_key`) and read back instead of
+    driven again, so that a run that dies loses at most the seed in progress.
     """
     from style_models.recording import generate
 
@@ -152,17 +157,114 @@ def record(
         return None
     eps = []
     for seed in range(seeds):
-        d = generate([(spec, params) for spec, params, _ in users], scenes, seed=1000 + seed, jobs=jobs)
-        # generate keeps the order user x scene
-        for i, e in enumerate(d.episodes()):
-            e.label = users[i // len(scenes)][2]
-            eps.append(e)
+        wheres = [parts / part_key(u, scenes, 1000 + seed) if parts is not None else None for u in users]
+        got = [_read_part(w) for w in wheres]
+        todo = [i for i, g in enumerate(got) if g is None]
+        if todo:
+            d = generate([users[i][:2] for i in todo], scenes, seed=1000 + seed, jobs=jobs)
+            ds = list(d.episodes())  # generate keeps the order user x scene
+            for n, i in enumerate(todo):
+                got[i] = Demonstrations.from_episodes(
+                    [_labelled(e, users[i][2]) for e in ds[n * len(scenes) : (n + 1) * len(scenes)]], dt=d.dt)
+                if wheres[i] is not None:
+                    _write_part(got[i], wheres[i])
+        for i, g in enumerate(got):
+            eps.extend(g.episodes())
+            if stream is not None:
+                again = "" if i in todo else " (recorded before)"
+                stream.write(f"  in-loop {users[i][2]} seed {seed}: {g.end_reason.tolist()}{again}\n")
         if stream is not None:
-            for j, (_, _, row) in enumerate(users):
-                ends = d.end_reason[j * len(scenes) : (j + 1) * len(scenes)].tolist()
-                stream.write(f"  in-loop {row} seed {seed}: {ends}\n")
             stream.flush()
     return Demonstrations.from_episodes(eps, dt=eps[0].t[1] - eps[0].t[0])
+
+
+def _labelled(e: Any, label: str) -> Any:
+    e.label = label
+    return e
+
+
+def part_key(user: tuple[str, dict[str, Any], str], scenes: Sequence[Any], seed: int) -> str:
+    """What decides a user's recorded part, hashed.
+
+    The user (spec, parameters, row), the scenes (and their scenario files' bytes), the suite seed, the
+    bytes of every file a parameter names (models, demonstrations) and the code that drives them
+    (``harness``, ``controllers``, ``style_models``).
+    """
+    import hashlib
+
+    named = [v for v in user[1].values() if isinstance(v, str) and v and Path(v).exists()]
+    files = {v: _tree_digest(Path(v)) for v in named}
+    scene_list = []
+    for sc in scenes:
+        d = sc.to_dict() if hasattr(sc, "to_dict") else dict(sc)
+        d["scenario_bytes"] = _tree_digest(Path(sc.scenario)) if Path(sc.scenario).exists() else ""
+        scene_list.append(d)
+    text = json.dumps({"user": list(user), "scenes": scene_list, "seed": seed, "files": files,
+                       "code": _code_digest()}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _tree_digest(p: Path) -> str:
+    """SHA-256 over a file's bytes, or a directory's files (names and bytes, sorted)."""
+    import hashlib
+
+    from style_models.demos import DATASET_FILE
+    from style_models.lord.codecache import file_digest
+
+    if p.is_file():
+        return file_digest(p)
+    if (p / MANIFEST_FILE).exists() and (p / DATASET_FILE).exists():  # a dataset: its content, not its zip's
+        try:  # bytes (written anew by each run, with the time in them)
+            return "demos:" + str(json.loads((p / MANIFEST_FILE).read_text())["content_hash"])
+        except (OSError, ValueError, KeyError):
+            pass
+    h = hashlib.sha256()
+    for f in sorted(x for x in p.rglob("*") if x.is_file() and not x.name.endswith(".tmp")):
+        h.update(f.relative_to(p).as_posix().encode())
+        h.update(file_digest(f).encode())
+    return h.hexdigest()
+
+
+_CODE_DIGEST: list[str] = []
+
+
+def _code_digest() -> str:
+    """SHA-256 of the product's Python sources, once per process.
+
+    A recorded part is never reused across a change of the code.
+    """
+    import hashlib
+
+    if not _CODE_DIGEST:
+        root = Path(__file__).resolve().parents[2]
+        h = hashlib.sha256()
+        for pkg in ("harness", "controllers", "style_models"):
+            for f in sorted((root / pkg).rglob("*.py")):
+                h.update(f.relative_to(root).as_posix().encode())
+                h.update(f.read_bytes())
+        _CODE_DIGEST.append(h.hexdigest())
+    return _CODE_DIGEST[0]
+
+
+def _read_part(where: Path | None) -> Demonstrations | None:
+    """The part recorded before at ``where``, if there is a readable one."""
+    if where is None or not (where / MANIFEST_FILE).exists():
+        return None
+    try:
+        return Demonstrations.load(where)
+    except DataError:
+        return None  # unreadable: recorded again and replaced
+
+
+def _write_part(d: Demonstrations, where: Path) -> None:
+    """Save a part whole: into a temporary directory, then renamed (a reader sees all of it or none)."""
+    import shutil
+
+    tmp = where.with_name(f"{where.name}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    d.save(tmp)
+    shutil.rmtree(where, ignore_errors=True)
+    os.replace(tmp, where)
 
 
 def _subset_dir(demos: Demonstrations, person: str, n: int, out: Path) -> tuple[Path, int]:
@@ -670,7 +772,8 @@ def evaluate(
         # ---- the ceiling: the synthetic persons again, other seeds
         t0 = time.perf_counter()
         ceiling_users = [(specs[p][0], specs[p][1], f"synthetic:{p}") for p in ref.persons if p in specs]
-        ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=free(), stream=stream)
+        ceiling = record(ceiling_users, held_out, ceiling_seeds or seeds, jobs=free(), stream=stream,
+                         parts=out / "recordings" / "parts")
         ceiling_rows = (FG.row_figures(ref, ceiling, {f"synthetic:{p}": p for p in ref.persons})
                         if ceiling else {})
         if ceiling is not None:
@@ -711,7 +814,8 @@ def evaluate(
             # the few-shot codes first, largest K first, in parallel: the cache hands them to every process
             few = sorted((u for u in users if u[0] == FEW_SHOT_TARGET), key=lambda u: -int(u[1]["k"]))
             _embed_parallel([(spec, params) for spec, params, _ in few], jobs_now)
-            return record(users, held_out, seeds, jobs=jobs_now, stream=stream)
+            return record(users, held_out, seeds, jobs=jobs_now, stream=stream,
+                          parts=out / "recordings" / "parts")
 
         # ---- while the baselines train: the rows that need none of them (LORD's, of the models given), then
         # each baseline's rows as soon as it is trained, in the processes the training leaves

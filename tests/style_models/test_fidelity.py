@@ -64,46 +64,42 @@ def model_dir(demos_dir, tmp_path_factory):
     return out
 
 
+def _cli_args(model_dir, demos_dir, out, jobs=2):
+    """The module's evaluation (``run``) as command-line arguments."""
+    return [
+        "evaluate-style", str(model_dir), "--demos", str(demos_dir), "--out", str(out), "--scenes", "1",
+        "--seeds", "1", "--ceiling-seeds", "2", "--k", "1,3", "--window", str(WINDOW), "--prefix", "32",
+        "--horizon", "40", "--per-person", "1", "--baseline-epochs", "15", "--train-seeds", "2",
+        "--new-person", NEW, "--jobs", str(jobs),
+    ]
+
+
 @pytest.fixture(scope="module")
 def run(demos_dir, model_dir, tmp_path_factory):
     """The evaluation through the CLI: returns (out dir, figures.json)."""
     out = tmp_path_factory.mktemp("fidelity")
-    rc = main(
-        [
-            "evaluate-style",
-            str(model_dir),
-            "--demos",
-            str(demos_dir),
-            "--out",
-            str(out),
-            "--scenes",
-            "1",
-            "--seeds",
-            "1",
-            "--ceiling-seeds",
-            "2",
-            "--k",
-            "1,3",
-            "--window",
-            str(WINDOW),
-            "--prefix",
-            "32",
-            "--horizon",
-            "40",
-            "--per-person",
-            "1",
-            "--baseline-epochs",
-            "15",
-            "--train-seeds",
-            "2",
-            "--new-person",
-            NEW,
-            "--jobs",
-            "2",
-        ]
-    )
-    assert rc == 0
+    assert main(_cli_args(model_dir, demos_dir, out)) == 0
     return out, json.loads((out / "figures.json").read_text())
+
+
+def test_a_run_again_reads_what_it_recorded_and_records_only_what_is_missing(run, demos_dir, model_dir,
+                                                                             capsys):
+    """Each seed's episodes are kept in OUT/recordings/parts as they are recorded: nothing is lost."""
+    out, fig = run
+    parts = sorted((out / "recordings" / "parts").iterdir())
+    assert len(parts) >= 4 and all((p / "manifest.json").exists() for p in parts)
+    shutil.rmtree(parts[0])  # as if the run had died before it
+    (parts[1] / "demos.npz").write_bytes(b"not a dataset")  # a broken one: recorded again
+    capsys.readouterr()
+    assert main(_cli_args(model_dir, demos_dir, out, jobs=1)) == 0
+    log = capsys.readouterr().err
+    lines = [x for x in log.splitlines() if "in-loop" in x]
+    again = [x for x in lines if not x.endswith("(recorded before)")]
+    assert again and len(again) < len(lines) / 2, again  # the two parts' rows only
+    new = json.loads((out / "figures.json").read_text())
+    for key in ("summary", "ceiling", "few_shot"):
+        assert new[key] == fig[key], key
+    assert [m["rows"] for m in new["models"]] == [m["rows"] for m in fig["models"]]
 
 
 def _finite(v) -> bool:
