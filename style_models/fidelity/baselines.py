@@ -329,6 +329,21 @@ def train_baseline(
     return out
 
 
+def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: str | Path) -> bool:
+    """Whether ``out`` holds this baseline, or the cache does (it is then copied into ``out``): no training."""
+    out = Path(out)
+    if _matches(out, kind, cfg, digest, persons):
+        return True
+    cache = cached_dir(kind, cfg, digest, persons)
+    if cache is None or not _matches(cache, kind, cfg, digest, persons):
+        return False
+    try:
+        _copy_model(cache, out)
+    except OSError:
+        return False
+    return True
+
+
 def _matches(d: Path, kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> bool:
     """``d`` holds a baseline of this kind, configuration, dataset and persons (its card says so)."""
     if not (d / CARD).exists() or not (d / WEIGHTS).exists():

@@ -711,13 +711,23 @@ def evaluate(
             pending.append((d, cfg.model_dump()))
     configs = [dict(c["config"]) for _, _, c in loaded] + [c for _, c in pending]
     training: _Training | None = None
+    pre_ready: set[str] = set()  # baselines trained before: their rows go beside the training too
     if jobs > 1 and (len(pending) + len(baselines) * len(configs)) > 1:
         # one pool for all the training, longest first (a LORD model, then a CVAE, then a BC)
         todo = [("lord", str(demos_path), list(trained_all), c, str(d)) for d, c in pending
                 if not _same_model(d, c, digest)]
+        from style_models.fidelity.baselines import ready as baseline_ready
+
         todo += [(b, str(demos_path), list(trained_all), baseline_config(c, **extra),
                   str(out / "baselines" / f"model{mi}" / b))
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
+        # those trained before (in this --out or the cache): taken here, not by a worker loading the data
+        cached = [t for t in todo if t[0] != "lord" and baseline_ready(t[0], digest, t[2], t[3], t[4])]
+        if cached:
+            _log(stream, f"{len(cached)} baselines trained before ({', '.join(t[0] for t in cached)}), from "
+                         f"{out / 'baselines'} or the cache")
+            todo = [t for t in todo if t not in cached]
+            pre_ready.update(t[4] for t in cached)
         if todo:
             _log(stream, f"training {len(todo)} models ({', '.join(t[0] for t in todo)}), "
                          f"{min(jobs, len(todo))} at a time, beside the recordings that need none of them")
@@ -828,7 +838,7 @@ def evaluate(
                 batch = None
                 for mi, (mdir, _, _) in enumerate(loaded):  # the models given (pending ones are loaded later)
                     ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
-                    ready = {b: d for b, d in ready.items() if training.finished(d)}
+                    ready = {b: d for b, d in ready.items() if training.finished(d) or str(d) in pre_ready}
                     users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]
                     if users:
                         batch = (mi, mdir, users)

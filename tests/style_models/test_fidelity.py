@@ -91,8 +91,9 @@ def test_a_run_again_reads_what_it_recorded_and_records_only_what_is_missing(run
     shutil.rmtree(parts[0])  # as if the run had died before it
     (parts[1] / "demos.npz").write_bytes(b"not a dataset")  # a broken one: recorded again
     capsys.readouterr()
-    assert main(_cli_args(model_dir, demos_dir, out, jobs=1)) == 0
+    assert main(_cli_args(model_dir, demos_dir, out, jobs=2)) == 0
     log = capsys.readouterr().err
+    assert "4 baselines trained before" in log and "training " not in log  # taken here, no worker pool
     lines = [x for x in log.splitlines() if "in-loop" in x]
     again = [x for x in lines if not x.endswith("(recorded before)")]
     assert again and len(again) < len(lines) / 2, again  # the two parts' rows only
