@@ -748,16 +748,16 @@ def evaluate(
             t0 = time.perf_counter()
             eps = []
             for label, spec, params in parsed_new:
-                d = generate(
-                    [(spec, params)],
-                    train_scenes[: max(ks)] + held_out,
-                    seed=int(demos.info.get("seed", 0)),
-                    jobs=free(),
-                )
-                for e in d.episodes():
-                    e.label = label
-                    eps.append(e)
-                _log(stream, f"recorded new person {label} ({spec}): {len(d)} episodes")
+                new_scenes, new_seed = train_scenes[: max(ks)] + held_out, int(demos.info.get("seed", 0))
+                where = out / "recordings" / "parts" / part_key((spec, params, label), new_scenes, new_seed)
+                d = _read_part(where)  # recorded by a run before this one (into the same --out)
+                again = " (recorded before)" if d is not None else ""
+                if d is None:
+                    d = generate([(spec, params)], new_scenes, seed=new_seed, jobs=free())
+                    d = Demonstrations.from_episodes([_labelled(e, label) for e in d.episodes()], dt=d.dt)
+                    _write_part(d, where)
+                eps.extend(d.episodes())
+                _log(stream, f"recorded new person {label} ({spec}): {len(d)} episodes{again}")
             new_demos = Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
             new_demos.save(out / "new_persons")
             timings["record_new_persons_s"] = time.perf_counter() - t0

@@ -88,12 +88,16 @@ def test_a_run_again_reads_what_it_recorded_and_records_only_what_is_missing(run
     out, fig = run
     parts = sorted((out / "recordings" / "parts").iterdir())
     assert len(parts) >= 4 and all((p / "manifest.json").exists() for p in parts)
+    new_person = [p for p in parts if Demonstrations.load(p).labels == ["w2"]]
+    assert len(new_person) == 1  # the new person's recording is a part too
+    parts = [p for p in parts if p not in new_person]
     shutil.rmtree(parts[0])  # as if the run had died before it
     (parts[1] / "demos.npz").write_bytes(b"not a dataset")  # a broken one: recorded again
     capsys.readouterr()
     assert main(_cli_args(model_dir, demos_dir, out, jobs=2)) == 0
     log = capsys.readouterr().err
     assert "4 baselines trained before" in log and "training " not in log  # taken here, no worker pool
+    assert "recorded new person w2" in log and "episodes (recorded before)" in log
     lines = [x for x in log.splitlines() if "in-loop" in x]
     again = [x for x in lines if not x.endswith("(recorded before)")]
     assert again and len(again) < len(lines) / 2, again  # the two parts' rows only
