@@ -261,10 +261,17 @@ def _write_part(d: Demonstrations, where: Path) -> None:
     import shutil
 
     tmp = where.with_name(f"{where.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    d.save(tmp)
-    shutil.rmtree(where, ignore_errors=True)
-    os.replace(tmp, where)
+    try:
+        shutil.rmtree(tmp, ignore_errors=True)
+        d.save(tmp)
+        shutil.rmtree(where, ignore_errors=True)
+        os.replace(tmp, where)
+    except OSError as e:  # a full disk, another run writing the same part: the run goes on without it
+        shutil.rmtree(tmp, ignore_errors=True)
+        import warnings
+
+        warnings.warn(f"{where}: could not keep this recorded part ({e}); a run again records it again",
+                      RuntimeWarning, stacklevel=2)
 
 
 def _subset_dir(demos: Demonstrations, person: str, n: int, out: Path) -> tuple[Path, int]:

@@ -227,7 +227,8 @@ class Trainer:
         state["content"] = self.content.detach().clone()
         state["generator_state"] = self.gen.get_state()
         beside = self.beside
-        if beside is not None and not beside.finished:  # Stage 2 runs again from its start if resumed
+        running = beside is not None and not beside.finished  # read once: the thread may end meanwhile
+        if running:  # Stage 2 runs again from its start if resumed
             state.update({f"beside.{k}": v for k, v in beside.start.items()})
         tmp = self.out / (STATE_PT + ".tmp")
         torch.save({"tensors": state, "optimizer": self.opt.state_dict(), "done": self.done}, tmp)
@@ -235,7 +236,7 @@ class Trainer:
         write_json(self.out / STATE_JSON, {
             "done": self.done, "optimizer_stage": self.opt_stage, "config": self.cfg.model_dump(),
             "dataset_hash": self.hash, "losses": self.losses, "elapsed_s": self.elapsed,
-            "dagger": self.dagger, "stage2_beside": beside is not None and not beside.finished,
+            "dagger": self.dagger, "stage2_beside": running,
         })
 
     def load_state(self) -> bool:
