@@ -222,14 +222,10 @@ def train_baseline(
             except OSError:
                 pass
         return out
-    if cache is not None and _matches(cache, kind, cfg, digest, persons):
-        try:
-            _copy_model(cache, out)
-            if stream is not None:
-                stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
-            return out
-        except OSError:
-            pass  # an unreadable cache entry: trained again below (and the entry replaced)
+    if ready(kind, digest, persons, cfg, out):  # from the cache (a broken entry: trained below, and mended)
+        if stream is not None:
+            stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
+        return out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     torch.manual_seed(cfg["seed"])
@@ -337,9 +333,14 @@ def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: 
     cache = cached_dir(kind, cfg, digest, persons)
     if cache is None or not _matches(cache, kind, cfg, digest, persons):
         return False
+    import torch
+
     try:
         _copy_model(cache, out)
-    except OSError:
+        torch.load(out / WEIGHTS, map_location="cpu", weights_only=True)  # its weights read back too
+    except Exception:  # unreadable: not ready (trained again, which replaces the entry)
+        for name in (WEIGHTS, CARD):
+            (out / name).unlink(missing_ok=True)
         return False
     return True
 

@@ -477,6 +477,9 @@ def test_a_baseline_trained_once_is_taken_from_the_cache_by_another_evaluation(d
     (entry / "model.json").write_text("{")  # a broken entry: trained again, the same bits, the entry mended
     ran, mended = trained("d")
     assert ran and mended == first and json.loads((entry / "model.json").read_text())["kind"] == "bc"
+    (entry / "model.pt").write_bytes(b"not torch")  # broken weights under a good card: trained again too
+    ran, mended = trained("f")
+    assert ran and mended == first and (entry / "model.pt").read_bytes() == first
     shutil.rmtree(entry)  # a baseline found in its --out goes into the cache too (one trained before it)
     assert not trained("a")[0] and (entry / "model.pt").read_bytes() == first
     monkeypatch.setenv("SCTEST_CACHE", "off")
