@@ -88,7 +88,8 @@ def add(sub: Any) -> None:
         required=True,
         help="the demonstrations the model was trained on (held-out scenes in its manifest)",
     )
-    p.add_argument("--out", required=True, help="directory for figures.json, fidelity.md and the plots")
+    p.add_argument("--out", required=True, help="directory for figures.json, fidelity.md and the plots; run "
+                   "again into it after an interruption, it reads what it recorded and trained")
     p.add_argument(
         "--scenes", type=int, default=4, help="held-out scenes to drive (the first N; default 4; 0: all)"
     )
