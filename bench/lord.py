@@ -78,6 +78,9 @@ def inference(model_dir: str | None, n: int) -> dict:
         user.reset(K.scenario(), np.random.default_rng(0))
         it = iter(obs * 3)
         out[f"act_ms_threads{threads}"] = 1e3 * _time(lambda u=user, it=it: u.act(next(it)), n)
+        user.reset(K.scenario(), np.random.default_rng(0))
+        it = iter(obs * 3)
+        out[f"features_ms_threads{threads}"] = 1e3 * _time(lambda u=user, it=it: u.features(next(it)), n)
         x = user.features(obs[0])
         out[f"driver_batch1_ms_threads{threads}"] = 1e3 * _time(lambda u=user, x=x: u.outputs(x), n)
 
@@ -188,6 +191,8 @@ def main() -> int:
         "|---|---|---|",
         f"| `lord:` user `act` (features, driver, sampling) | {inf['act_ms_threads1']:.3f} ms | "
         f"{inf[f'act_ms_threads{c}']:.3f} ms |",
+        f"| its input (`LordUser.features`: the history pushed, `driver_features`, the clearance) | "
+        f"{inf['features_ms_threads1']:.3f} ms | {inf[f'features_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 1 | {inf['driver_batch1_ms_threads1']:.3f} ms | "
         f"{inf[f'driver_batch1_ms_threads{c}']:.3f} ms |",
         f"| driver network, batch 1, the code's constants made at every call (baseline of the row above) | "

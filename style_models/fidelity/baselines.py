@@ -215,16 +215,10 @@ def train_baseline(
     out = Path(out)
     digest = demos.content_hash()
     cache = cached_dir(kind, cfg, digest, persons)
-    if _matches(out, kind, cfg, digest, persons):
-        if cache is not None and not _matches(cache, kind, cfg, digest, persons):
-            try:  # one trained before the cache held baselines: kept there for other evaluations too
-                _copy_model(out, cache)
-            except OSError:
-                pass
-        return out
-    if ready(kind, digest, persons, cfg, out):  # from the cache (a broken entry: trained below, and mended)
-        if stream is not None:
-            stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
+    found = ready(kind, digest, persons, cfg, out)  # a broken cache entry: trained below, and mended
+    if found == "cache" and stream is not None:
+        stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
+    if found:
         return out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -325,14 +319,24 @@ def train_baseline(
     return out
 
 
-def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: str | Path) -> bool:
-    """Whether ``out`` holds this baseline, or the cache does (it is then copied into ``out``): no training."""
+def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: str | Path) -> str | None:
+    """Where this baseline was found, needing no training: ``"out"``, ``"cache"`` (then copied into ``out``).
+
+    One found in ``out`` is copied into the cache when missing there (trained before the cache held
+    baselines: kept for other evaluations too). None: it must be trained.
+    """
     out = Path(out)
-    if _matches(out, kind, cfg, digest, persons):
-        return True
     cache = cached_dir(kind, cfg, digest, persons)
-    if cache is None or not _matches(cache, kind, cfg, digest, persons):
-        return False
+    in_cache = cache is not None and _matches(cache, kind, cfg, digest, persons)
+    if _matches(out, kind, cfg, digest, persons):
+        if cache is not None and not in_cache:
+            try:
+                _copy_model(out, cache)
+            except OSError:
+                pass
+        return "out"
+    if not in_cache:
+        return None
     import torch
 
     try:
@@ -341,8 +345,8 @@ def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: 
     except Exception:  # unreadable: not ready (trained again, which replaces the entry)
         for name in (WEIGHTS, CARD):
             (out / name).unlink(missing_ok=True)
-        return False
-    return True
+        return None
+    return "cache"
 
 
 def _matches(d: Path, kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> bool:

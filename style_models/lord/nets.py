@@ -104,6 +104,8 @@ class Driver(nn.Module):
         )
         self.nc = H.width(cfg.components)
         self.head = nn.Linear(h, 2 * self.nc)
+        norm = self.layers[0].norm if self.layers else nn.LayerNorm(h, elementwise_affine=False)
+        self._norm_args = (norm.normalized_shape, norm.eps)  # for step: no module look-ups in a control step
 
     def constants(self, style: torch.Tensor, frozen: bool = False) -> Consts:
         """What the output takes from the style codes alone (codes, each layer's modulation), and the weights.
@@ -143,13 +145,12 @@ class Driver(nn.Module):
         """:meth:`run_joined` for a control step, under ``torch.inference_mode`` with frozen constants.
 
         The same operations in the same order, so the same bits (tested), but in
-        place and through torch's functions directly: 1.3-1.4x quicker at batch
-        1, where a call is mostly per-operation overhead (an ad-hoc timing,
-        ~100 against ~140 us; bench/lord.py times the whole ``act``).
+        place and through torch's functions directly, where a call at batch 1 is
+        mostly per-operation overhead (bench/lord.py's "driver network, batch 1"
+        row: 0.147-0.190 ms against 0.231 ms with ``run_joined``).
         """
         _, mods, weights = consts
-        norm = self.layers[0].norm
-        shape, eps = norm.normalized_shape, norm.eps
+        shape, eps = self._norm_args
         silu, linear = torch._C._nn.silu, torch._C._nn.linear
         h = silu(linear(xs, *weights[0]))
         for (scale, beta), (w, b) in zip(mods, weights[1:-1], strict=True):
