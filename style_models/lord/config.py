@@ -46,6 +46,10 @@ class LordConfig(BaseModel):
                              "the synthetic persons' sigmas sit at it, and sampled at every step it is their "
                              "jitter (docs/style-model.md)")
     driver_epochs: int = Field(60, ge=1)
+    rest_pad: float = Field(0.0, ge=0, le=60, description="[s] rest appended to each train demonstration "
+                            "that ends at the goal (its last frame repeated, speeds and stick 0): a "
+                            "recording keeps 1 s of rest, so a driver never sees a history all at rest "
+                            "and twitches while it waits (docs/style-model.md, \"Staying at rest\")")
     history_noise: float = Field(0.02, ge=0, description="std of the noise on history poses [m] / speeds")
     joystick_noise: float = Field(0.0, ge=0, description="std of the noise on the history's deflections "
                                   "(0.05 made every person hold the stick twice as often in the loop: "

@@ -86,6 +86,8 @@ class Data:
         if unknown:
             raise DataError(f"persons {unknown} are not in the dataset (labels: {', '.join(labels)})")
         self.persons = persons
+        if cfg.rest_pad > 0:
+            demos = pad_rest(demos, cfg.rest_pad)
         w = demos.windows(cfg.window, cfg.stride, form="canonical", pad=cfg.window - 1, split=split,
                           labels=persons)
         if len(w) == 0:
@@ -104,6 +106,33 @@ class Data:
         self.target = torch.from_numpy(target)
         self.xy = torch.from_numpy(dw.y)
         self.x_episode = dw.episode
+
+
+def pad_rest(demos: Demonstrations, seconds: float) -> Demonstrations:
+    """``demos`` with ``seconds`` of rest after each train episode that ends at the goal (a new dataset).
+
+    The last frame is repeated with zero speeds, stick and command (the chair and the hand stay still,
+    as a synthetic person's do once at rest); the time goes on. Held-out episodes and the others are
+    kept as they are, so the figures on held-out scenes compare with unpadded recordings.
+    """
+    n = int(round(seconds / demos.dt))
+    if n <= 0:
+        return demos
+    still = ("joystick", "command", "velocity")
+    eps = []
+    for e in demos.episodes():
+        if e.split == "train" and e.end_reason == "goal":
+            for name in e.frame_fields():
+                a = getattr(e, name)
+                if name == "t":
+                    a = np.concatenate([a, a[-1] + demos.dt * np.arange(1, n + 1)])
+                elif name in still:
+                    a = np.concatenate([a, np.zeros((n,) + a.shape[1:])])
+                else:
+                    a = np.concatenate([a, np.repeat(a[-1:], n, axis=0)])
+                setattr(e, name, a)
+        eps.append(e)
+    return Demonstrations.from_episodes(eps, dt=demos.dt, info=demos.info)
 
 
 def hide_clearance(x: Any, p: float, gen: Any) -> Any:

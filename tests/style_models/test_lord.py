@@ -298,6 +298,43 @@ def test_stage2_beside_the_driver_gives_the_same_model_also_when_interrupted(dem
         assert _without_seconds(json.loads((other / "model.json").read_text())["losses"]) == la, other.name
 
 
+def test_rest_padding_shows_the_driver_a_history_all_at_rest_and_leaves_the_rest_alone(demos_dir):
+    from style_models.demos import Demonstrations
+    from style_models.lord.train import Data, pad_rest
+    from style_models.recording import REST_V, REST_W
+
+    d = Demonstrations.load(demos_dir)
+    before = d.content_hash()
+    p = pad_rest(d, 1.0)  # 10 frames at 10 Hz
+    assert d.content_hash() == before  # a new dataset: the demonstrations are not touched
+    padded = 0
+    for i in range(len(d)):
+        a, b = d.episode(i), p.episode(i)
+        if a.split == "train" and a.end_reason == "goal":
+            padded += 1
+            assert len(b) == len(a) + 10
+            np.testing.assert_array_equal(b.pose[len(a):], np.repeat(a.pose[-1:], 10, axis=0))
+            assert not b.joystick[len(a):].any() and not b.velocity[len(a):].any()
+            np.testing.assert_allclose(np.diff(b.t), d.dt)
+        else:  # held out, or not at the goal: as recorded
+            assert len(b) == len(a) and np.array_equal(b.pose, a.pose)
+    assert padded >= 10
+    cfg = LordConfig.tiny()
+    plain, more = Data(d, cfg), Data(d, cfg.model_copy(update={"rest_pad": 1.0}))
+    assert len(more.x) == len(plain.x) + 10 * padded  # one driver sample per frame, persons as trained
+
+    def still(data):
+        """Samples whose whole history is at rest with the stick released, and whose target stays 0."""
+        h = data.x[:, : cfg.history * F.ROW].reshape(len(data.x), cfg.history, F.ROW)
+        v, w = h[..., F.SPEED_COLS[0]].abs().amax(1), h[..., F.SPEED_COLS[1]].abs().amax(1)
+        stick = h[..., list(F.JOY_COLS)].abs().amax((1, 2))
+        return int(((v < REST_V) & (w < REST_W) & (stick == 0) & (data.target.abs().amax(1) == 0)).sum())
+
+    # a recording keeps 1 s of rest (about one such sample an episode at the tiny history of 10 steps);
+    # each padded second gives one a frame
+    assert still(more) >= still(plain) + 9 * padded
+
+
 def test_a_state_from_another_config_is_refused(demos_dir, tmp_path):
     cfg = LordConfig.tiny(stage1_epochs=2, stage2_epochs=1, driver_epochs=1)
     train(demos_dir, tmp_path, cfg, stream=None, evaluate=False, max_epochs=1)
