@@ -498,6 +498,9 @@ class BaselineConfig(BaseModel):
     k: int = Field(3, ge=1, description="demonstrations of the new person used")
     label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the head")
+    joint_hold: bool = Field(False, description="the two stick axes hold, let go and move together "
+                             "(head.sample; the evaluation sets it as the LORD model it compares "
+                             "with has it)")
 
 
 class BaselineUser:
@@ -517,6 +520,7 @@ class BaselineUser:
         self.kind = card["kind"]
         self.cfg = card["config"]
         self.temperature = config.temperature
+        self.joint_hold = config.joint_hold
         if config.demos is not None:
             demos = Demonstrations.load(config.demos)
             label = config.label or (demos.labels[0] if len(demos.labels) == 1 else None)
@@ -583,7 +587,7 @@ class BaselineUser:
         if not np.all(np.isfinite(out)):
             return self._fault(obs, "non-finite network output")
         j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
-                        self.cfg.get("sigma_min", head.SIGMA_MIN))
+                        self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold)
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

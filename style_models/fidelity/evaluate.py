@@ -349,6 +349,15 @@ def summarise(per_model: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str,
     return rows
 
 
+def _sampled_as(model: str | Path) -> dict[str, Any]:
+    """How a baseline's head is drawn beside the LORD model in ``model``: as that model's (``joint_hold``)."""
+    try:
+        cfg = json.loads((Path(model) / "model.json").read_text()).get("config", {})
+    except (OSError, ValueError):
+        return {}
+    return {"joint_hold": True} if cfg.get("joint_hold", False) else {}
+
+
 def _row_parts(row: str) -> tuple[str, int | None, str]:
     """``bc@k3:spastic`` -> ("bc", 3, "spastic"); ``lord:weaver`` -> ("lord", None, "weaver")."""
     head, _, person = row.partition(":")
@@ -809,22 +818,24 @@ def evaluate(
         def rows_of(mp: dict[str, Any], bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
             """A model's rows, ``(spec, params, row)``: LORD's and those of the baselines in ``bdirs``."""
             users: list[tuple[str, dict[str, Any], str]] = []
+            sampled = _sampled_as(mp["model"])  # the baselines' head is drawn as the LORD model's
             for p in trained:
                 users.append((f"lord:{p}", mp, f"lord:{p}"))
                 if paper:
                     users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
                 if "bc" in bdirs:
-                    users.append((TARGET, {"model": str(bdirs["bc"]), "person": p}, f"bc:{p}"))
+                    users.append((TARGET, {"model": str(bdirs["bc"]), "person": p, **sampled}, f"bc:{p}"))
                 if "cvae" in bdirs:
                     pd, n = person_dirs[p]
-                    cvae = {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n}
+                    cvae = {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n, **sampled}
                     users.append((TARGET, cvae, f"cvae:{p}"))
             for u in unseen:
                 for k in ks:
                     d, n = fs_dirs[(u, k)]
                     users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
                     for b, bd in bdirs.items():
-                        users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n}, f"{b}@k{k}:{u}"))
+                        users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n, **sampled},
+                                      f"{b}@k{k}:{u}"))
             return users
 
         def drive(users: list[tuple[str, dict[str, Any], str]], jobs_now: int) -> Demonstrations | None:
@@ -1039,16 +1050,19 @@ def _prerecorded(
     from style_models.fidelity.prerecorded import ConstantVelocity, prerecorded_test
 
     users: dict[str, Any] = {}
+    sampled = _sampled_as(mp["model"])
     for p in trained:
         users[f"lord:{p}"] = (lambda p=p: make_user(f"lord:{p}", mp), p)
         if paper:
             users[f"lord-paper:{p}"] = (lambda p=p: make_user(f"lord-paper:{p}", mp), p)
         if "bc" in bdirs:
-            users[f"bc:{p}"] = (lambda p=p: BaselineUser(BaselineConfig(model=str(bdirs["bc"]), person=p)), p)
+            users[f"bc:{p}"] = (
+                lambda p=p: BaselineUser(BaselineConfig(model=str(bdirs["bc"]), person=p, **sampled)), p)
         if "cvae" in bdirs:
             pd, n = person_dirs[p]
             users[f"cvae:{p}"] = (
-                lambda pd=pd, n=n: BaselineUser(BaselineConfig(model=str(bdirs["cvae"]), demos=str(pd), k=n)),
+                lambda pd=pd, n=n: BaselineUser(
+                    BaselineConfig(model=str(bdirs["cvae"]), demos=str(pd), k=n, **sampled)),
                 p,
             )
         users[f"const-velocity:{p}"] = (ConstantVelocity, p)

@@ -46,6 +46,11 @@ class LordConfig(BaseModel):
                              "the synthetic persons' sigmas sit at it, and sampled at every step it is their "
                              "jitter (docs/style-model.md)")
     driver_epochs: int = Field(60, ge=1)
+    joint_hold: bool = Field(False, description="the two stick axes hold, let go and move together: one "
+                             "uniform decides both axes' release / hold / move class, each axis keeping "
+                             "its own probabilities (head.sample; drawn apart, a laggy hand holds one "
+                             "axis and moves the other in 28% of the steps, its person never: "
+                             "docs/style-model.md)")
     rest_pad: float = Field(0.0, ge=0, le=60, description="[s] rest appended to each train demonstration "
                             "that ends at the goal (its last frame repeated, speeds and stick 0): a "
                             "recording keeps 1 s of rest, so a driver never sees a history all at rest "

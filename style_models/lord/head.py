@@ -100,12 +100,27 @@ def mean(out: np.ndarray, prev: np.ndarray, components: int, sigma_min: float = 
 
 
 def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, components: int,
-           temperature: float = 1.0, sigma_min: float = SIGMA_MIN) -> np.ndarray:
+           temperature: float = 1.0, sigma_min: float = SIGMA_MIN, joint: bool = False) -> np.ndarray:
     """One deflection per axis from raw outputs ``out`` (2, 2 + 3M) after ``prev`` (2,).
 
-    Four draws from ``rng`` per call (a class and a normal per axis), always
-    the same four, so a run is reproducible from its seed. ``temperature``
+    Four draws from ``rng`` per call (two uniforms, two normals), always the
+    same four, so a run is reproducible from its seed. ``temperature``
     divides the logits and multiplies the sigmas.
+
+    The head scores each axis on its own, so it says nothing of how the two
+    axes' classes go together. Drawn apart (``joint=False``, one uniform per
+    axis), a hand that holds the stick 80% of the time holds one axis and
+    moves the other in 32% of the steps, which no hand does (the laggy
+    person: 0% in its recordings, the LORD user 28%; docs/style-model.md,
+    "Holding the stick, not an axis"). ``joint=True`` draws the release /
+    hold / move decision of both axes from one uniform, in that order: both
+    let go when it falls under both release probabilities, both hold when it
+    falls in both hold bands (all but the difference of the two when their
+    release probabilities are small, as in a laggy hand's steps), and each
+    axis keeps its own probabilities exactly (the likelihood the driver was
+    trained on is untouched). The component of a moving axis is then drawn
+    from what is left of that uniform (first axis) or from the second
+    uniform (second axis), so the two components stay independent.
     """
     logits, mu, sigma = parts(np.asarray(out, dtype=np.float64), components, sigma_min)
     logits = logits / temperature
@@ -115,6 +130,16 @@ def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, componen
     z = rng.standard_normal(2)
     j = np.empty(2)
     for a in range(2):
-        k = min(int(np.searchsorted(c[a], r[a] * c[a, -1])), c.shape[1] - 1)
+        if joint:
+            u = r[0] * c[a, -1]
+            if u < p[a, 1]:  # release first: both let go together when both may
+                k = 1
+            elif u < c[a, 1]:
+                k = 0
+            else:  # moving: the component from the uniform left over (axis 0) or the second one (axis 1)
+                v = (u - c[a, 1]) if a == 0 else r[1] * (c[a, -1] - c[a, 1])
+                k = min(int(np.searchsorted(c[a, 2:] - c[a, 1], v, side="right")), components - 1) + 2
+        else:
+            k = min(int(np.searchsorted(c[a], r[a] * c[a, -1])), c.shape[1] - 1)
         j[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + temperature * sigma[a, k - 2] * z[a]
     return np.clip(j, -1.0, 1.0)

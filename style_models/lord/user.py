@@ -246,7 +246,7 @@ class LordUser:
         if not _finite(out):
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
-                        self.cfg.sigma_min)
+                        self.cfg.sigma_min, self.cfg.joint_hold)
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:

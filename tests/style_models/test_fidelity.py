@@ -383,6 +383,40 @@ def test_baseline_users_stay_in_limits_and_stop_on_a_nan(run, demos_dir, model_d
         load_baseline(out / "nowhere")
 
 
+def test_a_joint_hold_model_and_the_baselines_beside_it_draw_both_axes_together(run, model_dir, tmp_path,
+                                                                                monkeypatch):
+    """``joint_hold`` in a model's card reaches every draw of its users, and the evaluation draws the
+    baselines beside it the same way (``_sampled_as``); a model without it draws the axes apart."""
+    from harness.registry import make_user
+    from style_models.fidelity.baselines import TARGET
+    from style_models.fidelity.evaluate import _sampled_as
+    from style_models.lord import head
+
+    joint_dir = tmp_path / "joint"
+    shutil.copytree(model_dir, joint_dir)
+    card = json.loads((joint_dir / "model.json").read_text())
+    card["config"]["joint_hold"] = True
+    (joint_dir / "model.json").write_text(json.dumps(card))
+    seen: list[bool] = []
+    real = head.sample
+
+    def spy(*a, **kw):
+        seen.append(bool(kw.get("joint", a[6] if len(a) > 6 else False)))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(head, "sample", spy)
+    path = K.straight(6.0)
+    bc = str(run[0] / "baselines" / "model0" / "bc")
+    for model, want in ((joint_dir, True), (model_dir, False)):
+        sampled = _sampled_as(model)
+        assert sampled == ({"joint_hold": True} if want else {})
+        for spec, params in ((f"lord:{TRAINED[0]}", {"model": str(model)}),
+                             (TARGET, {"model": bc, "person": TRAINED[0], **sampled})):
+            seen.clear()
+            K.run(make_user(spec, params), path, seconds=3, seed=0)
+            assert len(seen) > 10 and set(seen) == {want}, (spec, model)
+
+
 def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_dir):
     """The pre-recorded test's unicycle against pybullet: replaying the recorded stick stays close."""
     from harness.types import Command

@@ -207,6 +207,59 @@ def test_a_sampled_deflection_is_the_class_and_draw_its_four_numbers_say():
             np.testing.assert_allclose(got, np.clip(want, -1, 1), rtol=0, atol=1e-12, err_msg=f"{T} {n}")
 
 
+def test_joint_sampling_holds_and_lets_go_of_both_axes_together_and_keeps_each_axis_own_classes():
+    """A laggy hand holds the stick, not one axis: drawn apart, holds of 0.8 and 0.7 hold one axis and
+    move the other in 38% of the steps; drawn jointly (release first, then hold) in 10%, the gap
+    between the two. Both let go together as often as the rarer release, each axis keeps its hold,
+    release and component shares, and two moving axes pick their components apart."""
+    from style_models.lord import head
+
+    M = 2
+    shares = np.array([[0.80, 0.10, 0.06, 0.04], [0.70, 0.17, 0.08, 0.05]])  # hold, release, two components
+    means = np.array([[0.5, -0.4], [0.3, 0.9]])
+    out = np.zeros((2, head.width(M)))
+    out[:, : M + 2] = np.log(shares)
+    out[:, M + 2 : 2 * M + 2] = np.arctanh(means / head.MU_RANGE)
+    out[:, 2 * M + 2 :] = -8.0  # sigma ~ the floor: a draw lands on its component's mean
+    prev = np.array([0.2, -0.6])
+
+    def draw(joint: bool) -> np.ndarray:
+        rng = np.random.default_rng(5)
+        return np.array([head.sample(out, prev, rng, M, joint=joint) for _ in range(20000)])
+
+    def classes(d: np.ndarray) -> np.ndarray:
+        """(n, 2) class per axis: 0 hold, 1 release, 2 + m component m."""
+        k = np.full(d.shape, -1)
+        for a in range(2):
+            k[d[:, a] == prev[a], a] = 0
+            k[d[:, a] == 0.0, a] = 1
+            for m in range(M):
+                k[np.abs(d[:, a] - means[a, m]) < 0.01, a] = 2 + m
+        assert np.all(k >= 0)
+        return k
+
+    apart, joint = classes(draw(False)), classes(draw(True))
+    def held(k: np.ndarray) -> tuple[float, float]:
+        """Shares of steps holding both axes, and one only."""
+        h = k == 0
+        return float(np.mean(h[:, 0] & h[:, 1])), float(np.mean(h[:, 0] != h[:, 1]))
+
+    assert held(apart)[1] == pytest.approx(0.8 * 0.3 + 0.2 * 0.7, abs=0.015)  # what the loop showed
+    both, one = held(joint)
+    assert both == pytest.approx(0.70, abs=0.015) and one == pytest.approx(0.10, abs=0.015)
+    def let_go(k: np.ndarray) -> float:
+        return float(np.mean((k[:, 0] == 1) & (k[:, 1] == 1)))
+
+    assert let_go(joint) == pytest.approx(0.10, abs=0.01) and let_go(apart) < 0.03  # min(0.10, 0.17); 0.017
+    for a in range(2):  # each axis's own shares, as the head scored them
+        got = np.bincount(joint[:, a], minlength=M + 2) / len(joint)
+        np.testing.assert_allclose(got, shares[a], atol=0.012)
+    moving = (joint[:, 0] >= 2) & (joint[:, 1] >= 2)
+    pair = joint[moving] - 2
+    table = np.array([[np.mean((pair[:, 0] == i) & (pair[:, 1] == j)) for j in range(M)] for i in range(M)])
+    np.testing.assert_allclose(table, np.outer(table.sum(1), table.sum(0)), atol=0.04)  # independent
+
+
 # --------------------------------------------------------------------------- training
 
 
