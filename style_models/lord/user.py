@@ -75,6 +75,8 @@ class LordParams(BaseModel):
     prior: float = Field(PRIOR, ge=0, description="weight of the pull of a new person's optimised code "
                          "toward the nearest trained persons' codes (0: none)")
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
+    joint_hold: bool | None = Field(None, description="draw both stick axes' release / hold / move class "
+                                    "from one uniform (LordConfig.joint_hold); default: as the model's card")
 
 
 def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
@@ -182,7 +184,7 @@ class LordUser:
     """
 
     def __init__(self, model: Any, card: dict[str, Any], code: np.ndarray, *, label: str = "",
-                 temperature: float = 1.0) -> None:
+                 temperature: float = 1.0, joint_hold: bool | None = None) -> None:
         import torch
 
         self.model = model
@@ -191,6 +193,7 @@ class LordUser:
         self.code = np.asarray(code, dtype=np.float32)
         self.label = label
         self.temperature = float(temperature)
+        self.joint_hold = bool(self.cfg.joint_hold if joint_hold is None else joint_hold)
         self._style = torch.from_numpy(self.code)[None]
         self._consts: Any = None  # Driver.constants of the code, made at the first step of an episode
         self._step_in: _StepInput | None = None
@@ -246,7 +249,7 @@ class LordUser:
         if not _finite(out):
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
-                        self.cfg.sigma_min, self.cfg.joint_hold)
+                        self.cfg.sigma_min, self.joint_hold)
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -445,8 +448,10 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
                                           embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
-        return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature)
-    return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature)
+        return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
+                        joint_hold=p.joint_hold)
+    return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
+                    joint_hold=p.joint_hold)
 
 
 def make_lord_paper(rest: str, params: Mapping[str, Any] | None = None) -> PaperUser:

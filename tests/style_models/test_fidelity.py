@@ -386,7 +386,8 @@ def test_baseline_users_stay_in_limits_and_stop_on_a_nan(run, demos_dir, model_d
 def test_a_joint_hold_model_and_the_baselines_beside_it_draw_both_axes_together(run, model_dir, tmp_path,
                                                                                 monkeypatch):
     """``joint_hold`` in a model's card reaches every draw of its users, and the evaluation draws the
-    baselines beside it the same way (``_sampled_as``); a model without it draws the axes apart."""
+    baselines beside it the same way (``_sampled_as``); a model without it draws the axes apart, and a
+    ``lord:`` user's own ``joint_hold`` parameter overrides its card."""
     from harness.registry import make_user
     from style_models.fidelity.baselines import TARGET
     from style_models.fidelity.evaluate import _sampled_as
@@ -415,6 +416,12 @@ def test_a_joint_hold_model_and_the_baselines_beside_it_draw_both_axes_together(
             seen.clear()
             K.run(make_user(spec, params), path, seconds=3, seed=0)
             assert len(seen) > 10 and set(seen) == {want}, (spec, model)
+    # a user's own setting overrides its card's (e.g. the shipped model: lord:laggy{joint_hold: true})
+    for model, asked in ((model_dir, True), (joint_dir, False)):
+        seen.clear()
+        user = make_user(f"lord:{TRAINED[0]}", {"model": str(model), "joint_hold": asked})
+        K.run(user, path, seconds=3, seed=0)
+        assert len(seen) > 10 and set(seen) == {asked}
 
 
 def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_dir):
