@@ -349,13 +349,9 @@ def summarise(per_model: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str,
     return rows
 
 
-def _sampled_as(model: str | Path) -> dict[str, Any]:
-    """How a baseline's head is drawn beside the LORD model in ``model``: as that model's (``joint_hold``)."""
-    try:
-        cfg = json.loads((Path(model) / "model.json").read_text()).get("config", {})
-    except (OSError, ValueError):
-        return {}
-    return {"joint_hold": True} if cfg.get("joint_hold", False) else {}
+def _sampled_as(card: dict[str, Any]) -> dict[str, Any]:
+    """How a baseline's head is drawn beside the LORD model of ``card``: as that model's (``joint_hold``)."""
+    return {"joint_hold": True} if card["config"].get("joint_hold", False) else {}
 
 
 def _row_parts(row: str) -> tuple[str, int | None, str]:
@@ -815,10 +811,11 @@ def evaluate(
 
         from style_models.fidelity.baselines import FEW_SHOT_TARGET, TARGET, train_baseline
 
-        def rows_of(mp: dict[str, Any], bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
+        def rows_of(mp: dict[str, Any], card: dict[str, Any],
+                    bdirs: dict[str, Path]) -> list[tuple[str, dict[str, Any], str]]:
             """A model's rows, ``(spec, params, row)``: LORD's and those of the baselines in ``bdirs``."""
             users: list[tuple[str, dict[str, Any], str]] = []
-            sampled = _sampled_as(mp["model"])  # the baselines' head is drawn as the LORD model's
+            sampled = _sampled_as(card)  # the baselines' head is drawn as the LORD model's
             for p in trained:
                 users.append((f"lord:{p}", mp, f"lord:{p}"))
                 if paper:
@@ -854,10 +851,10 @@ def evaluate(
             while True:
                 training.log_done()
                 batch = None
-                for mi, (mdir, _, _) in enumerate(loaded):  # the models given (pending ones are loaded later)
+                for mi, (mdir, _, mcard) in enumerate(loaded):  # the models given (pending ones loaded later)
                     ready = {b: out / "baselines" / f"model{mi}" / b for b in baselines}
                     ready = {b: d for b, d in ready.items() if training.finished(d) or str(d) in pre_ready}
-                    users = [u for u in rows_of({"model": str(mdir)}, ready) if u[2] not in driven[mi]]
+                    users = [u for u in rows_of({"model": str(mdir)}, mcard, ready) if u[2] not in driven[mi]]
                     if users:
                         batch = (mi, mdir, users)
                         break
@@ -905,7 +902,7 @@ def evaluate(
             bdirs[b] = train_baseline(b, demos, trained_all, cfg, out / "baselines" / tag / b, stream=None)
             timings[f"{tag}_train_{b}_s"] = time.perf_counter() - t0
         mp = {"model": str(mdir)}
-        users = rows_of(mp, bdirs)
+        users = rows_of(mp, card, bdirs)
         rest = [u for u in users if u[2] not in driven.get(mi, set())]
         _log(stream, f"{tag} ({mdir}): {len(rest)} users x {len(held_out)} scenes x {seeds} seeds")
         t0 = time.perf_counter()
@@ -945,7 +942,8 @@ def evaluate(
             took["teacher_forced_s"] = time.perf_counter() - t0
             if prefix > 0:
                 t0 = time.perf_counter()
-                res["prerecorded"] = _prerecorded(mp, bdirs, person_dirs, trained, demos, scene_cache, ref,
+                res["prerecorded"] = _prerecorded(mp, _sampled_as(card), bdirs, person_dirs, trained, demos,
+                                                  scene_cache, ref,
                                                   prefix=prefix, horizon=horizon, per_person=per_person,
                                                   paper=paper, keep_examples=keep)
                 took["prerecorded_s"] = time.perf_counter() - t0
@@ -1032,6 +1030,7 @@ def evaluate(
 
 def _prerecorded(
     mp: dict[str, Any],
+    sampled: dict[str, Any],
     bdirs: dict[str, Path],
     person_dirs: dict[str, tuple[Path, int]],
     trained: list[str],
@@ -1050,7 +1049,6 @@ def _prerecorded(
     from style_models.fidelity.prerecorded import ConstantVelocity, prerecorded_test
 
     users: dict[str, Any] = {}
-    sampled = _sampled_as(mp["model"])
     for p in trained:
         users[f"lord:{p}"] = (lambda p=p: make_user(f"lord:{p}", mp), p)
         if paper:

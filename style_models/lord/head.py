@@ -132,13 +132,11 @@ def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, componen
     for a in range(2):
         if joint:
             u = r[0] * c[a, -1]
-            if u < p[a, 1]:  # release first: both let go together when both may
-                k = 1
-            elif u < c[a, 1]:
-                k = 0
+            if u < c[a, 1]:  # release first (both let go together when both may), then hold
+                k = 1 if u < p[a, 1] else 0
             else:  # moving: the component from the uniform left over (axis 0) or the second one (axis 1)
-                v = (u - c[a, 1]) if a == 0 else r[1] * (c[a, -1] - c[a, 1])
-                k = min(int(np.searchsorted(c[a, 2:] - c[a, 1], v, side="right")), components - 1) + 2
+                x = u if a == 0 else c[a, 1] + r[1] * (c[a, -1] - c[a, 1])
+                k = min(int(np.searchsorted(c[a], x, side="right")), c.shape[1] - 1)
         else:
             k = min(int(np.searchsorted(c[a], r[a] * c[a, -1])), c.shape[1] - 1)
         j[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + temperature * sigma[a, k - 2] * z[a]

@@ -409,7 +409,7 @@ def test_a_joint_hold_model_and_the_baselines_beside_it_draw_both_axes_together(
     path = K.straight(6.0)
     bc = str(run[0] / "baselines" / "model0" / "bc")
     for model, want in ((joint_dir, True), (model_dir, False)):
-        sampled = _sampled_as(model)
+        sampled = _sampled_as(json.loads((model / "model.json").read_text()))
         assert sampled == ({"joint_hold": True} if want else {})
         for spec, params in ((f"lord:{TRAINED[0]}", {"model": str(model)}),
                              (TARGET, {"model": bc, "person": TRAINED[0], **sampled})):
