@@ -53,7 +53,7 @@ from style_models.lord import head
 from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
-from style_models.lord.user import _History
+from style_models.lord.user import _History, first_k, stick_range
 
 SCHEMA = "sctest.fidelity-baseline/1"
 WEIGHTS, CARD = "model.pt", "model.json"
@@ -501,6 +501,10 @@ class BaselineConfig(BaseModel):
     joint_hold: bool = Field(False, description="the two stick axes hold, let go and move together "
                              "(head.sample; the evaluation sets it as the LORD model it compares "
                              "with has it)")
+    stick_range: bool | list[list[float]] = Field(
+        False, description="keep each stick axis within the person's demonstrated range: true for demos= "
+        "(their range), or [[speed lo, hi], [turn lo, hi]] (the evaluation gives a person= user the LORD "
+        "model's card's); as the LORD model it compares with (LordConfig.stick_range)")
 
 
 class BaselineUser:
@@ -530,10 +534,7 @@ class BaselineUser:
                     path="label",
                     value=config.label,
                 )
-            demos = demos.select(demos.label == label)
-            train = np.flatnonzero(demos.split == "train")
-            chosen = (train if len(train) >= config.k else np.arange(len(demos)))[: config.k]
-            demos = demos.select(np.isin(np.arange(len(demos)), chosen))
+            demos = first_k(demos.select(demos.label == label), config.k)
             key = (config.model, demos.content_hash())
             if key not in _CONDS:
                 _CONDS[key] = conditioning(model, card, demos)
@@ -550,6 +551,19 @@ class BaselineUser:
             self.label = config.person
         else:
             raise ConfigError("a baseline user needs person= or demos=", path="person")
+        if config.stick_range is True:
+            if config.demos is None:
+                raise ConfigError("stick_range: true takes the range of demos=; give a person= user its "
+                                  "range as [[speed lo, hi], [turn lo, hi]]", path="stick_range", value=True)
+            self.stick_range: np.ndarray | None = stick_range(demos)
+        elif config.stick_range is False:
+            self.stick_range = None
+        else:
+            r = np.asarray(config.stick_range, dtype=float)
+            if r.shape != (2, 2) or not np.all(np.isfinite(r)) or np.any(r[:, 0] > r[:, 1]):
+                raise ConfigError("expected [[speed lo, hi], [turn lo, hi]] with lo <= hi",
+                                  path="stick_range", value=config.stick_range)
+            self.stick_range = r
         import torch
 
         self._cond = torch.from_numpy(np.asarray(self.cond, dtype=np.float32))[None]
@@ -588,6 +602,8 @@ class BaselineUser:
             return self._fault(obs, "non-finite network output")
         j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
                         self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold)
+        if self.stick_range is not None:
+            j = np.clip(j, self.stick_range[:, 0], self.stick_range[:, 1])
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

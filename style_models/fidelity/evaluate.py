@@ -349,9 +349,19 @@ def summarise(per_model: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str,
     return rows
 
 
-def _sampled_as(card: dict[str, Any]) -> dict[str, Any]:
-    """How a baseline's head is drawn beside the LORD model of ``card``: as that model's (``joint_hold``)."""
-    return {"joint_hold": True} if card["config"].get("joint_hold", False) else {}
+def _sampled_as(card: dict[str, Any], person: str | None = None) -> dict[str, Any]:
+    """How a baseline's head is drawn beside the LORD model of ``card``: as that model's.
+
+    ``joint_hold``, and ``stick_range``: a trained ``person``'s range from the card, else that of the
+    user's own demonstrations.
+    """
+    cfg = card["config"]
+    out: dict[str, Any] = {"joint_hold": True} if cfg.get("joint_hold", False) else {}
+    if cfg.get("stick_range", False):
+        from style_models.lord.user import card_range
+
+        out["stick_range"] = True if person is None else card_range(card, person, f"lord:{person}").tolist()
+    return out
 
 
 def _row_parts(row: str) -> tuple[str, int | None, str]:
@@ -821,7 +831,8 @@ def evaluate(
                 if paper:
                     users.append((f"lord-paper:{p}", mp, f"lord-paper:{p}"))
                 if "bc" in bdirs:
-                    users.append((TARGET, {"model": str(bdirs["bc"]), "person": p, **sampled}, f"bc:{p}"))
+                    users.append((TARGET, {"model": str(bdirs["bc"]), "person": p, **_sampled_as(card, p)},
+                                  f"bc:{p}"))
                 if "cvae" in bdirs:
                     pd, n = person_dirs[p]
                     cvae = {"model": str(bdirs["cvae"]), "demos": str(pd), "k": n, **sampled}
@@ -942,7 +953,7 @@ def evaluate(
             took["teacher_forced_s"] = time.perf_counter() - t0
             if prefix > 0:
                 t0 = time.perf_counter()
-                res["prerecorded"] = _prerecorded(mp, _sampled_as(card), bdirs, person_dirs, trained, demos,
+                res["prerecorded"] = _prerecorded(mp, card, bdirs, person_dirs, trained, demos,
                                                   scene_cache, ref,
                                                   prefix=prefix, horizon=horizon, per_person=per_person,
                                                   paper=paper, keep_examples=keep)
@@ -1030,7 +1041,7 @@ def evaluate(
 
 def _prerecorded(
     mp: dict[str, Any],
-    sampled: dict[str, Any],
+    card: dict[str, Any],
     bdirs: dict[str, Path],
     person_dirs: dict[str, tuple[Path, int]],
     trained: list[str],
@@ -1048,6 +1059,7 @@ def _prerecorded(
     from style_models.fidelity.baselines import BaselineConfig, BaselineUser
     from style_models.fidelity.prerecorded import ConstantVelocity, prerecorded_test
 
+    sampled = _sampled_as(card)  # the baselines' head is drawn as the LORD model's
     users: dict[str, Any] = {}
     for p in trained:
         users[f"lord:{p}"] = (lambda p=p: make_user(f"lord:{p}", mp), p)
@@ -1055,7 +1067,8 @@ def _prerecorded(
             users[f"lord-paper:{p}"] = (lambda p=p: make_user(f"lord-paper:{p}", mp), p)
         if "bc" in bdirs:
             users[f"bc:{p}"] = (
-                lambda p=p: BaselineUser(BaselineConfig(model=str(bdirs["bc"]), person=p, **sampled)), p)
+                lambda p=p: BaselineUser(BaselineConfig(model=str(bdirs["bc"]), person=p,
+                                                        **_sampled_as(card, p))), p)
         if "cvae" in bdirs:
             pd, n = person_dirs[p]
             users[f"cvae:{p}"] = (

@@ -5,6 +5,7 @@
     sctest train lord --demos data/persons --out models/lord
     sctest train lord --demos data/persons --out models/lord --set driver_epochs=40 --set history=24
     sctest train lord --demos data/persons --out models/lord --config lord.yaml
+    sctest train lord --demos data/persons --out models/lord --evaluate-only --set stick_range=true
 
 Run the same command again after an interruption: it resumes from the last
 finished epoch. Imports torch only when the command runs.
@@ -17,6 +18,19 @@ import sys
 from typing import Any
 
 from harness.errors import ConfigError
+
+
+def _sets(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--set KEY=VALUE`` settings, values read as YAML."""
+    import yaml
+
+    data: dict[str, Any] = {}
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE", path="--set", value=item)
+        data[key] = yaml.safe_load(value)
+    return data
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -32,11 +46,7 @@ def _config(args: argparse.Namespace) -> Any:
                 data = yaml.safe_load(fh) or {}
         except OSError as e:
             raise ConfigError(f"cannot read ({e.strerror})", file=args.config) from None
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE", path="--set", value=item)
-        data[key] = yaml.safe_load(value)
+    data.update(_sets(args))
     if args.seed is not None:
         data["seed"] = args.seed
     if args.persons:
@@ -66,7 +76,7 @@ def cmd_train_lord(args: argparse.Namespace) -> int:
     from style_models.lord.train import reevaluate, train
 
     if args.evaluate_only:
-        card = reevaluate(args.demos, args.out)
+        card = reevaluate(args.demos, args.out, use=_sets(args))  # how the users draw: USE_FIELDS only
         print(f"evaluated {args.out} again in {card['evaluation_time_s']:.0f} s -> {args.out}/model.json",
               file=sys.stderr)
         return 0
@@ -95,7 +105,8 @@ def add(sub: Any) -> None:
     p.add_argument("--tiny", action="store_true", help="the tests' tiny configuration (seconds)")
     p.add_argument("--no-eval", action="store_true", help="skip the model card's figures")
     p.add_argument("--evaluate-only", action="store_true", help="compute the card's figures of the model "
-                   "already in --out again (its weights are kept; --demos must be its training dataset)")
+                   "already in --out again (its weights are kept; --demos must be its training dataset); "
+                   "--set then takes only how its users draw (joint_hold, stick_range)")
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes of the closed-loop rounds "

@@ -46,11 +46,20 @@ class LordConfig(BaseModel):
                              "the synthetic persons' sigmas sit at it, and sampled at every step it is their "
                              "jitter (docs/style-model.md)")
     driver_epochs: int = Field(60, ge=1)
-    joint_hold: bool = Field(False, description="the two stick axes hold, let go and move together: one "
-                             "uniform decides both axes' release / hold / move class, each axis keeping "
+    joint_hold: bool = Field(False, description="the users' two stick axes hold, let go and move together: "
+                             "one uniform decides both axes' release / hold / move class, each axis keeping "
                              "its own probabilities (head.sample; drawn apart, a laggy hand holds one "
                              "axis and moves the other in 28% of the steps, its person never: "
                              "docs/style-model.md)")
+    stick_range: bool = Field(False, description="the users keep each stick axis within the range the "
+                              "person's demonstrations span (a trained person's: its training split, kept "
+                              "in the card's stick_range; a new person's: its K demonstrations): a driver "
+                              "that draws a speed deflection a little under 0 near a stop backs the chair "
+                              "up, which 14 of the 19 shipped training persons never do "
+                              "(docs/style-model.md)")
+    dagger_draws: Literal["per_axis", "as_users"] = Field(
+        "per_axis", description="how the closed-loop rounds' LORD users draw: per_axis (each axis on its "
+        "own, unclamped: every shipped recipe so far) or as_users (joint_hold and stick_range as set)")
     rest_pad: float = Field(0.0, ge=0, le=60, description="[s] rest appended to each train demonstration "
                             "that ends at the goal (its last frame repeated, speeds and stick 0): a "
                             "recording keeps 1 s of rest, so a driver never sees a history all at rest "
@@ -111,3 +120,9 @@ class LordConfig(BaseModel):
                     driver_epochs=80, eval_seeds=0, lr=2e-3)
         base.update(kw)
         return cls.model_validate(base)
+
+
+#: The settings of how a trained model's users draw, not of its training (the closed-loop rounds draw per axis
+#: unless ``dagger_draws: as_users``): ``sctest train lord --evaluate-only --set KEY=VALUE`` changes them on a
+#: trained model's card.
+USE_FIELDS = ("joint_hold", "stick_range")

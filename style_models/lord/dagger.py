@@ -146,6 +146,20 @@ def _trim(rows: list[Row]) -> list[Row]:
     return rows
 
 
+def closed_loop_draws(cfg: Any, card: dict[str, Any], person: str) -> dict[str, Any]:
+    """How a closed-loop round's LORD user draws (``LordUser``'s ``joint_hold`` and ``stick_range``).
+
+    ``dagger_draws: per_axis``: each axis on its own and unclamped, whatever the model's users do (every
+    shipped recipe so far: the shipped weights came from such rounds); ``as_users``: as the users will.
+    """
+    if cfg.dagger_draws == "as_users":
+        from style_models.lord.user import card_range
+
+        return {"joint_hold": cfg.joint_hold,
+                "stick_range": card_range(card, person, person) if cfg.stick_range else None}
+    return {"joint_hold": False, "stick_range": None}
+
+
 def run_rollout(job: Rollout) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, str]:
     """Drive one scene with the LORD user, the demonstrator in its shadow.
 
@@ -159,7 +173,8 @@ def run_rollout(job: Rollout) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, 
     from style_models.recording import demo_scenario, load_scenario
 
     model, card = load_cached(job.model)
-    lord = LordUser(model, card, person_code(model, card, job.person, job.person), label=job.person)
+    code = person_code(model, card, job.person, job.person)
+    lord = LordUser(model, card, code, label=job.person, **closed_loop_draws(model.cfg, card, job.person))
     user = ShadowedUser(lord, make_user(job.expert, {}, where=job.expert))
     s = job.scene
     sc = demo_scenario(load_scenario(s.scenario, check=False), s.start, s.goal, s.id, s.path_length)

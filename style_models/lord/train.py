@@ -38,8 +38,9 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from harness.errors import DataError
+from harness.errors import ConfigError, DataError
 from style_models.demos import Demonstrations
 from style_models.lord.checkpoint import save_card, save_model, write_json
 from style_models.lord.config import LordConfig
@@ -56,6 +57,7 @@ from style_models.lord.features import (
     style_windows,
 )
 from style_models.lord.head import nll as head_nll
+from style_models.lord.user import stick_ranges
 
 STATE_PT = "train_state.pt"
 STATE_JSON = "train_state.json"
@@ -170,6 +172,7 @@ class Trainer:
         self.data = Data(demos, cfg)
         self.jobs = jobs
         self.labels = {p: sorted(set(demos.user[demos.label == p].tolist())) for p in self.data.persons}
+        self.stick_range = stick_ranges(demos, self.data.persons)  # the card's: how far each person pushes
         self.base_data = (self.data.x, self.data.prev, self.data.target, self.data.xy)
         self.weights: Any = None  # (m, 2) per-axis loss weights once closed-loop samples are in
         self.dagger: list[dict[str, Any]] = []  # per round: samples kept, reached, seconds
@@ -387,7 +390,8 @@ class Trainer:
         t0 = time.perf_counter()
         tmp = self.out / DAGGER_MODEL
         self.model.eval()
-        card = {"config": c.model_dump(), "persons": self.data.persons, "labels": self.labels}
+        card = {"config": c.model_dump(), "persons": self.data.persons, "labels": self.labels,
+                "stick_range": self.stick_range}
         save_model(self.model, card, tmp)
         self.log(f"closed-loop round {r + 1}/{c.dagger_rounds}: {len(self.experts)} persons x "
                  f"{len(self.dagger_scenes)} training scenes")
@@ -683,6 +687,7 @@ def train(
         "config": cfg.model_dump(),
         "persons": tr.data.persons,
         "labels": tr.labels,
+        "stick_range": tr.stick_range,
         "dataset": {
             "path": source,
             "content_hash": tr.hash,
@@ -716,14 +721,17 @@ def train(
     return card
 
 
-def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
+def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *, use: dict[str, Any] | None = None,
                stream: IO[str] | None = sys.stderr) -> dict[str, Any]:
     """Compute the model card's figures of the trained model in ``out`` again, with the current code.
 
     The weights are not touched; the card's ``evaluation`` is replaced (the
     content codes' spread, which needs the training state, is kept from the
-    old card) and ``evaluation_time_s`` updated. For a model card made
-    before a change of the evaluation or of the few-shot embedding.
+    old card) and ``evaluation_time_s`` updated, and its ``stick_range``
+    measured again on the dataset. For a model card made before a change of
+    the evaluation, of the few-shot embedding or of the users' draws:
+    ``use`` sets how the users draw (``USE_FIELDS`` of the configuration,
+    e.g. ``{"joint_hold": True}``), and the figures are of users drawing so.
     """
     from style_models.lord.checkpoint import CARD, load_model
     from style_models.lord.evaluate import evaluate_model
@@ -739,6 +747,25 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *,
                         f"({digest[:12]}...): evaluate it on the dataset it was trained on (the same "
                         "recording command on another kind of processor gives other last bits, and the "
                         "closed loop grows them: docs/style-model.md, 'Reproducing')")
+    if use:
+        from style_models.lord.config import USE_FIELDS
+
+        bad = sorted(set(use) - set(USE_FIELDS))
+        if bad:
+            raise ConfigError(f"{', '.join(bad)}: a trained model's card changes only how its users draw "
+                              f"({', '.join(USE_FIELDS)}); the other settings need training again",
+                              file=str(out / CARD), path="config." + bad[0], value=use[bad[0]])
+        try:
+            cfg = model.cfg.model_validate({**model.cfg.model_dump(), **use})
+        except ValidationError as e:
+            err = e.errors(include_url=False)[0]
+            raise ConfigError(f"{err['msg']} (value {err.get('input')!r})", file=str(out / CARD),
+                              path="config." + ".".join(map(str, err["loc"])),
+                              value=err.get("input")) from None
+        model.cfg = cfg
+        card["config"] = cfg.model_dump()
+    card["stick_range"] = stick_ranges(data, card["persons"])
+    save_card(card, out)  # the users of the evaluation load the card from disk
     t0 = time.perf_counter()
     ev = evaluate_model(model, card, data, out, stream=stream)
     old = card.get("evaluation") or {}

@@ -39,19 +39,23 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "pretrained"
 #: Default weight of the few-shot code's pull toward the trained codes (``embed_demos``; docs/style-model.md).
 PRIOR = 1.0
 
-_MODELS: dict[tuple[str, float], tuple[Any, dict[str, Any]]] = {}
+_MODELS: dict[tuple[Any, ...], tuple[Any, dict[str, Any]]] = {}
 _CODES: dict[tuple[Any, ...], np.ndarray] = {}
 
 
 def load_cached(path: str | Path | None) -> tuple[Any, dict[str, Any]]:
-    """The model in ``path`` (default: the shipped one), loaded once per process and file version."""
-    from style_models.lord.checkpoint import WEIGHTS, load_model
+    """The model in ``path`` (default: the shipped one), loaded once per process and file version.
+
+    The version is the weights' and the card's (``sctest train lord --evaluate-only --set
+    joint_hold=true`` changes the card alone).
+    """
+    from style_models.lord.checkpoint import CARD, WEIGHTS, load_model
 
     p = Path(path) if path else DEFAULT_MODEL
     if not (p / WEIGHTS).exists() and p == DEFAULT_MODEL:
         raise DataError(f"{p}: the shipped LORD model is missing; train it with `make lord-model` "
                         "(see docs/style-model.md) or pass model=DIR")
-    key = (str(p.resolve()), (p / WEIGHTS).stat().st_mtime if (p / WEIGHTS).exists() else 0.0)
+    key = (str(p.resolve()), *((p / f).stat().st_mtime if (p / f).exists() else 0.0 for f in (WEIGHTS, CARD)))
     if key not in _MODELS:
         import torch
 
@@ -77,6 +81,9 @@ class LordParams(BaseModel):
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
     joint_hold: bool | None = Field(None, description="draw both stick axes' release / hold / move class "
                                     "from one uniform (LordConfig.joint_hold); default: as the model's card")
+    stick_range: bool | None = Field(None, description="keep each stick axis within the range the person's "
+                                     "demonstrations span (LordConfig.stick_range); default: as the model's "
+                                     "card")
 
 
 def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
@@ -88,6 +95,46 @@ def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
         raise ConfigError(f"{err['msg']} (value {err.get('input')!r}); valid parameters: "
                           f"{', '.join(LordParams.model_fields)}", path=f"{where}.{loc}",
                           value=err.get("input")) from None
+
+
+def first_k(demos: Any, k: int) -> Any:
+    """The ``k`` demonstrations a new person's code is found from.
+
+    The first ``k`` of its train split (of all its episodes when the split has fewer).
+    """
+    train = np.flatnonzero(demos.split == "train")
+    chosen = (train if len(train) >= k else np.arange(len(demos)))[:k]
+    return demos.select(np.isin(np.arange(len(demos)), chosen))
+
+
+def stick_range(demos: Any) -> np.ndarray:
+    """(2, 2): each stick axis's lowest and highest deflection in ``demos`` (rows: speed, turn)."""
+    j = np.asarray(demos.arrays["joystick"], dtype=float)
+    return np.stack([j.min(0), j.max(0)], 1)
+
+
+def stick_ranges(demos: Any, persons: list[str]) -> dict[str, list[list[float]]]:
+    """The card's ``stick_range``: each of ``persons``' :func:`stick_range` over its training split.
+
+    Over all its episodes when none is in the split.
+    """
+    out = {}
+    for p in persons:
+        mine = demos.label == p
+        train = mine & (demos.split == "train")
+        out[p] = stick_range(demos.select(train if train.any() else mine)).tolist()
+    return out
+
+
+def card_range(card: dict[str, Any], person: str, where: str) -> np.ndarray:
+    """A trained person's stick range (2, 2) from the model card, a clear error when the card has none."""
+    r = (card.get("stick_range") or {}).get(person)
+    if r is None:
+        raise ConfigError(f"the model card has no stick range of {person!r} (a card made before "
+                          "stick_range existed): add it with `sctest train lord --demos DIR --out MODEL "
+                          "--evaluate-only` on the model's dataset, or set stick_range: false",
+                          path=f"{where}.stick_range", value=True)
+    return np.asarray(r, dtype=float).reshape(2, 2)
 
 
 def person_code(model: Any, card: dict[str, Any], person: str, where: str) -> np.ndarray:
@@ -184,7 +231,8 @@ class LordUser:
     """
 
     def __init__(self, model: Any, card: dict[str, Any], code: np.ndarray, *, label: str = "",
-                 temperature: float = 1.0, joint_hold: bool | None = None) -> None:
+                 temperature: float = 1.0, joint_hold: bool | None = None,
+                 stick_range: np.ndarray | None = None) -> None:
         import torch
 
         self.model = model
@@ -194,6 +242,8 @@ class LordUser:
         self.label = label
         self.temperature = float(temperature)
         self.joint_hold = bool(self.cfg.joint_hold if joint_hold is None else joint_hold)
+        #: (2, 2) lowest / highest deflection per axis the draws are kept in (None: the stick's own [-1, 1])
+        self.stick_range = None if stick_range is None else np.asarray(stick_range, dtype=float).reshape(2, 2)
         self._style = torch.from_numpy(self.code)[None]
         self._consts: Any = None  # Driver.constants of the code, made at the first step of an episode
         self._step_in: _StepInput | None = None
@@ -250,6 +300,8 @@ class LordUser:
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
                         self.cfg.sigma_min, self.joint_hold)
+        if self.stick_range is not None:
+            j = np.clip(j, self.stick_range[:, 0], self.stick_range[:, 1])
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -346,9 +398,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     from style_models.lord.features import driver_samples, style_windows
 
     cfg = model.cfg
-    train = np.flatnonzero(demos.split == "train")
-    chosen = (train if len(train) >= k else np.arange(len(demos)))[:k]
-    sub = demos.select(np.isin(np.arange(len(demos)), chosen))
+    sub = first_k(demos, k)
     w = sub.windows(cfg.window, cfg.stride, form="canonical", pad=cfg.window - 1)
     if len(w) == 0:
         raise DataError(f"no window of {cfg.window} frames in the {k} demonstrations")
@@ -422,6 +472,7 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
     where = f"lord:{rest}"
     p = _params(params, where)
     model, card = load_cached(p.model)
+    use_range = model.cfg.stick_range if p.stick_range is None else p.stick_range
     if rest.startswith("demos="):
         from style_models.demos import Demonstrations
 
@@ -448,10 +499,12 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
                                           embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
+        kept = stick_range(first_k(demos, p.k)) if use_range else None
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
-                        joint_hold=p.joint_hold)
+                        joint_hold=p.joint_hold, stick_range=kept)
+    kept = card_range(card, rest, where) if use_range and rest in card["persons"] else None
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
-                    joint_hold=p.joint_hold)
+                    joint_hold=p.joint_hold, stick_range=kept)
 
 
 def make_lord_paper(rest: str, params: Mapping[str, Any] | None = None) -> PaperUser:

@@ -651,6 +651,104 @@ def test_few_shot_prior_pulls_the_code_toward_the_trained_codes(trained, demos_d
         make_user(f"lord:demos={demos_dir}", {"model": str(trained[0]), "label": "weaver", "prior": -1})
 
 
+def _with_card(src: Path, dst: Path, **changes) -> Path:
+    """A copy of the model in ``src`` whose card's ``config`` (and, with ``stick_range``, ranges) changed."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    card = json.loads((dst / "model.json").read_text())
+    ranges = changes.pop("ranges", None)
+    card["config"].update(changes)
+    if ranges is not None:
+        card["stick_range"] = ranges
+    (dst / "model.json").write_text(json.dumps(card))
+    return dst
+
+
+def test_a_user_keeps_each_stick_axis_within_its_persons_demonstrated_range(trained, demos_dir, tmp_path):
+    """``stick_range``: the card keeps each trained person's lowest and highest deflection per axis over its
+    training split; with the setting on, a ``lord:`` user never draws outside it (a trained person: the
+    card's; a new person: its K demonstrations'), off it draws where its head says."""
+    from style_models.demos import Demonstrations
+    from style_models.lord.user import first_k, stick_range
+
+    out, model, card = trained
+    d = Demonstrations.load(demos_dir)
+    for p in PERSONS:
+        j = d.arrays["joystick"][np.concatenate([np.arange(d.offsets[i], d.offsets[i + 1]) for i in
+                                                 np.flatnonzero((d.label == p) & (d.split == "train"))])]
+        assert np.allclose(card["stick_range"][p], [[j[:, 0].min(), j[:, 0].max()],
+                                                    [j[:, 1].min(), j[:, 1].max()]])
+    assert card["config"]["stick_range"] is False  # off unless asked (LordConfig default)
+    # a range far narrower than the weaver's: kept at every step once on, exceeded with it off
+    narrow = {p: [[0.0, 0.15], [-0.03, 0.03]] for p in card["persons"]}
+    on = _with_card(out, tmp_path / "on", stick_range=True, ranges=narrow)
+    kept = rollout(make_user("lord:weaver", {"model": str(on)}), seconds=8)["j"]
+    free = rollout(make_user("lord:weaver", {"model": str(on), "stick_range": False}), seconds=8)["j"]
+    assert kept[:, 0].min() >= 0.0 and kept[:, 0].max() <= 0.15 and np.abs(kept[:, 1]).max() <= 0.03
+    assert kept[:, 0].max() == 0.15 and np.abs(kept[:, 1]).max() == 0.03  # it pushes to the edge
+    assert free[:, 0].max() > 0.2 and np.abs(free[:, 1]).max() > 0.05
+    asked = rollout(make_user("lord:weaver", {"model": str(out), "stick_range": True}), seconds=8)["j"]
+    r = np.asarray(card["stick_range"]["weaver"])
+    assert np.all(asked >= r[:, 0]) and np.all(asked <= r[:, 1])
+    # a new person: the range of the K demonstrations its code is found from
+    u = make_user(f"lord:demos={demos_dir}", {"model": str(on), "label": "tremor", "k": 2, "steps": 20})
+    tremor = d.select(d.label == "tremor")
+    np.testing.assert_array_equal(u.stick_range, stick_range(first_k(tremor, 2)))
+    assert u.stick_range[0, 0] < r[0, 0] or u.stick_range[1, 1] > r[1, 1]  # not the weaver's
+    # a card made before the ranges: a clear error naming the setting, or the range added by --evaluate-only
+    old = _with_card(out, tmp_path / "old", stick_range=True)
+    card_old = json.loads((old / "model.json").read_text())
+    del card_old["stick_range"]
+    (old / "model.json").write_text(json.dumps(card_old))
+    with pytest.raises(ConfigError, match="no stick range of 'weaver'.*evaluate-only") as e:
+        make_user("lord:weaver", {"model": str(old)})
+    assert e.value.path == "lord:weaver.stick_range"
+
+
+def test_evaluate_only_changes_how_the_users_draw_and_nothing_else(trained, demos_dir, tmp_path, capsys):
+    """``sctest train lord --evaluate-only --set``: only ``joint_hold`` / ``stick_range`` change on a trained
+    model's card (its ranges measured again), the weights stay bit for bit; a training setting is refused."""
+    from harness.cli import main
+
+    out, _, card = trained
+    m = _with_card(out, tmp_path / "m")
+    cm = json.loads((m / "model.json").read_text())
+    del cm["stick_range"]
+    (m / "model.json").write_text(json.dumps(cm))
+    weights = (m / "model.pt").read_bytes()
+    args = ["train", "lord", "--demos", str(demos_dir), "--out", str(m), "--evaluate-only"]
+    assert main([*args, "--set", "stick_range=true", "--set", "joint_hold=true"]) == 0
+    got = json.loads((m / "model.json").read_text())
+    assert got["config"]["stick_range"] is True and got["config"]["joint_hold"] is True
+    assert got["stick_range"] == card["stick_range"] and (m / "model.pt").read_bytes() == weights
+    assert {k: v for k, v in got["config"].items() if k not in ("stick_range", "joint_hold")} == \
+        {k: v for k, v in card["config"].items() if k not in ("stick_range", "joint_hold")}
+    u = make_user("lord:weaver", {"model": str(m)})
+    assert u.joint_hold and np.array_equal(u.stick_range, np.asarray(card["stick_range"]["weaver"]))
+    capsys.readouterr()
+    assert main([*args, "--set", "driver_epochs=3"]) == 2
+    err = capsys.readouterr().err
+    assert "driver_epochs" in err and "joint_hold, stick_range" in err and "model.json" in err
+    assert main([*args, "--set", "stick_range=perhaps"]) == 2
+    assert "stick_range" in capsys.readouterr().err
+    assert json.loads((m / "model.json").read_text())["config"] == got["config"]  # nothing lost
+
+
+def test_closed_loop_rounds_draw_per_axis_unless_asked_to_draw_as_the_users():
+    """``dagger_draws``: per_axis keeps every shipped recipe's rounds (and weights) whatever the users do."""
+    from style_models.lord.dagger import closed_loop_draws
+
+    card = {"stick_range": {"a": [[0.0, 0.5], [-0.2, 0.3]]}}
+    users = LordConfig.tiny(joint_hold=True, stick_range=True)
+    assert closed_loop_draws(users, card, "a") == {"joint_hold": False, "stick_range": None}
+    both = LordConfig.tiny(joint_hold=True, stick_range=True, dagger_draws="as_users")
+    got = closed_loop_draws(both, card, "a")
+    assert got["joint_hold"] is True and np.array_equal(got["stick_range"], [[0.0, 0.5], [-0.2, 0.3]])
+    got = closed_loop_draws(LordConfig.tiny(dagger_draws="as_users"), card, "a")
+    assert got == {"joint_hold": False, "stick_range": None}
+
+
 def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir, tmp_path, monkeypatch):
     """lord:demos: the code is cached by weights, demonstrations and settings; a bad file is recomputed."""
     from style_models.demos import Demonstrations
