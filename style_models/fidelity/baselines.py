@@ -53,7 +53,7 @@ from style_models.lord import head
 from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
-from style_models.lord.user import _History, first_k, stick_range
+from style_models.lord.user import _History, first_k, speed_floor
 
 SCHEMA = "sctest.fidelity-baseline/1"
 WEIGHTS, CARD = "model.pt", "model.json"
@@ -501,10 +501,10 @@ class BaselineConfig(BaseModel):
     joint_hold: bool = Field(False, description="the two stick axes hold, let go and move together "
                              "(head.sample; the evaluation sets it as the LORD model it compares "
                              "with has it)")
-    stick_range: bool | list[list[float]] = Field(
-        False, description="keep each stick axis within the person's demonstrated range: true for demos= "
-        "(their range), or [[speed lo, hi], [turn lo, hi]] (the evaluation gives a person= user the LORD "
-        "model's card's); as the LORD model it compares with (LordConfig.stick_range)")
+    speed_floor: bool | float = Field(
+        False, description="never push the speed axis below the person's lowest: true for demos= (the "
+        "lowest in them), or the floor itself (the evaluation gives a person= user the LORD model's card's); "
+        "as the LORD model it compares with (LordConfig.speed_floor)")
 
 
 class BaselineUser:
@@ -551,19 +551,19 @@ class BaselineUser:
             self.label = config.person
         else:
             raise ConfigError("a baseline user needs person= or demos=", path="person")
-        if config.stick_range is True:
+        if config.speed_floor is True:
             if config.demos is None:
-                raise ConfigError("stick_range: true takes the range of demos=; give a person= user its "
-                                  "range as [[speed lo, hi], [turn lo, hi]]", path="stick_range", value=True)
-            self.stick_range: np.ndarray | None = stick_range(demos)
-        elif config.stick_range is False:
-            self.stick_range = None
+                raise ConfigError("speed_floor: true takes the lowest speed deflection of demos=; give a "
+                                  "person= user its floor as a number in [-1, 1]", path="speed_floor",
+                                  value=True)
+            self.speed_floor: float | None = speed_floor(demos)
+        elif config.speed_floor is False:
+            self.speed_floor = None
         else:
-            r = np.asarray(config.stick_range, dtype=float)
-            if r.shape != (2, 2) or not np.all(np.isfinite(r)) or np.any(r[:, 0] > r[:, 1]):
-                raise ConfigError("expected [[speed lo, hi], [turn lo, hi]] with lo <= hi",
-                                  path="stick_range", value=config.stick_range)
-            self.stick_range = r
+            if not -1.0 <= float(config.speed_floor) <= 1.0:
+                raise ConfigError("expected a speed deflection in [-1, 1] (or true / false)",
+                                  path="speed_floor", value=config.speed_floor)
+            self.speed_floor = float(config.speed_floor)
         import torch
 
         self._cond = torch.from_numpy(np.asarray(self.cond, dtype=np.float32))[None]
@@ -602,8 +602,8 @@ class BaselineUser:
             return self._fault(obs, "non-finite network output")
         j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
                         self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold)
-        if self.stick_range is not None:
-            j = np.clip(j, self.stick_range[:, 0], self.stick_range[:, 1])
+        if self.speed_floor is not None:
+            j[0] = max(j[0], self.speed_floor)
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

@@ -352,15 +352,15 @@ def summarise(per_model: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str,
 def _sampled_as(card: dict[str, Any], person: str | None = None) -> dict[str, Any]:
     """How a baseline's head is drawn beside the LORD model of ``card``: as that model's.
 
-    ``joint_hold``, and ``stick_range``: a trained ``person``'s range from the card, else that of the
-    user's own demonstrations.
+    ``joint_hold``, and ``speed_floor``: a trained ``person``'s from the card, else that of the user's
+    own demonstrations.
     """
     cfg = card["config"]
     out: dict[str, Any] = {"joint_hold": True} if cfg.get("joint_hold", False) else {}
-    if cfg.get("stick_range", False):
-        from style_models.lord.user import card_range
+    if cfg.get("speed_floor", False):
+        from style_models.lord.user import card_floor
 
-        out["stick_range"] = True if person is None else card_range(card, person, f"lord:{person}").tolist()
+        out["speed_floor"] = True if person is None else card_floor(card, person, f"lord:{person}")
     return out
 
 

@@ -5,7 +5,7 @@
     sctest train lord --demos data/persons --out models/lord
     sctest train lord --demos data/persons --out models/lord --set driver_epochs=40 --set history=24
     sctest train lord --demos data/persons --out models/lord --config lord.yaml
-    sctest train lord --demos data/persons --out models/lord --evaluate-only --set stick_range=true
+    sctest train lord --demos data/persons --out models/lord --evaluate-only --set speed_floor=true
 
 Run the same command again after an interruption: it resumes from the last
 finished epoch. Imports torch only when the command runs.
@@ -106,7 +106,7 @@ def add(sub: Any) -> None:
     p.add_argument("--no-eval", action="store_true", help="skip the model card's figures")
     p.add_argument("--evaluate-only", action="store_true", help="compute the card's figures of the model "
                    "already in --out again (its weights are kept; --demos must be its training dataset); "
-                   "--set then takes only how its users draw (joint_hold, stick_range)")
+                   "--set then takes only how its users draw (joint_hold, speed_floor)")
     p.add_argument("--keep-state", action="store_true", help="keep train_state.* after training")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes of the closed-loop rounds "

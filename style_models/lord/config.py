@@ -51,15 +51,15 @@ class LordConfig(BaseModel):
                              "its own probabilities (head.sample; drawn apart, a laggy hand holds one "
                              "axis and moves the other in 28% of the steps, its person never: "
                              "docs/style-model.md)")
-    stick_range: bool = Field(False, description="the users keep each stick axis within the range the "
-                              "person's demonstrations span (a trained person's: its training split, kept "
-                              "in the card's stick_range; a new person's: its K demonstrations): a driver "
-                              "that draws a speed deflection a little under 0 near a stop backs the chair "
-                              "up, which 14 of the 19 shipped training persons never do "
+    speed_floor: bool = Field(False, description="the users never push the speed axis below the lowest "
+                              "the person's demonstrations show (a trained person's: its training split, "
+                              "kept in the card's speed_floor; a new person's: its K demonstrations): a "
+                              "driver that draws a speed deflection a little under 0 near a stop backs the "
+                              "chair up, which 14 of the 19 shipped training persons never do "
                               "(docs/style-model.md)")
     dagger_draws: Literal["per_axis", "as_users"] = Field(
         "per_axis", description="how the closed-loop rounds' LORD users draw: per_axis (each axis on its "
-        "own, unclamped: every shipped recipe so far) or as_users (joint_hold and stick_range as set)")
+        "own, unclamped: every shipped recipe so far) or as_users (joint_hold and speed_floor as set)")
     rest_pad: float = Field(0.0, ge=0, le=60, description="[s] rest appended to each train demonstration "
                             "that ends at the goal (its last frame repeated, speeds and stick 0): a "
                             "recording keeps 1 s of rest, so a driver never sees a history all at rest "
@@ -125,4 +125,4 @@ class LordConfig(BaseModel):
 #: The settings of how a trained model's users draw, not of its training (the closed-loop rounds draw per axis
 #: unless ``dagger_draws: as_users``): ``sctest train lord --evaluate-only --set KEY=VALUE`` changes them on a
 #: trained model's card.
-USE_FIELDS = ("joint_hold", "stick_range")
+USE_FIELDS = ("joint_hold", "speed_floor")

@@ -147,17 +147,17 @@ def _trim(rows: list[Row]) -> list[Row]:
 
 
 def closed_loop_draws(cfg: Any, card: dict[str, Any], person: str) -> dict[str, Any]:
-    """How a closed-loop round's LORD user draws (``LordUser``'s ``joint_hold`` and ``stick_range``).
+    """How a closed-loop round's LORD user draws (``LordUser``'s ``joint_hold`` and ``speed_floor``).
 
     ``dagger_draws: per_axis``: each axis on its own and unclamped, whatever the model's users do (every
     shipped recipe so far: the shipped weights came from such rounds); ``as_users``: as the users will.
     """
     if cfg.dagger_draws == "as_users":
-        from style_models.lord.user import card_range
+        from style_models.lord.user import card_floor
 
         return {"joint_hold": cfg.joint_hold,
-                "stick_range": card_range(card, person, person) if cfg.stick_range else None}
-    return {"joint_hold": False, "stick_range": None}
+                "speed_floor": card_floor(card, person, person) if cfg.speed_floor else None}
+    return {"joint_hold": False, "speed_floor": None}
 
 
 def run_rollout(job: Rollout) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, str]:

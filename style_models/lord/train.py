@@ -57,7 +57,7 @@ from style_models.lord.features import (
     style_windows,
 )
 from style_models.lord.head import nll as head_nll
-from style_models.lord.user import stick_ranges
+from style_models.lord.user import speed_floors
 
 STATE_PT = "train_state.pt"
 STATE_JSON = "train_state.json"
@@ -172,7 +172,7 @@ class Trainer:
         self.data = Data(demos, cfg)
         self.jobs = jobs
         self.labels = {p: sorted(set(demos.user[demos.label == p].tolist())) for p in self.data.persons}
-        self.stick_range = stick_ranges(demos, self.data.persons)  # the card's: how far each person pushes
+        self.speed_floor = speed_floors(demos, self.data.persons)  # the card's: who backs up, how far
         self.base_data = (self.data.x, self.data.prev, self.data.target, self.data.xy)
         self.weights: Any = None  # (m, 2) per-axis loss weights once closed-loop samples are in
         self.dagger: list[dict[str, Any]] = []  # per round: samples kept, reached, seconds
@@ -391,7 +391,7 @@ class Trainer:
         tmp = self.out / DAGGER_MODEL
         self.model.eval()
         card = {"config": c.model_dump(), "persons": self.data.persons, "labels": self.labels,
-                "stick_range": self.stick_range}
+                "speed_floor": self.speed_floor}
         save_model(self.model, card, tmp)
         self.log(f"closed-loop round {r + 1}/{c.dagger_rounds}: {len(self.experts)} persons x "
                  f"{len(self.dagger_scenes)} training scenes")
@@ -687,7 +687,7 @@ def train(
         "config": cfg.model_dump(),
         "persons": tr.data.persons,
         "labels": tr.labels,
-        "stick_range": tr.stick_range,
+        "speed_floor": tr.speed_floor,
         "dataset": {
             "path": source,
             "content_hash": tr.hash,
@@ -727,7 +727,7 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *, use: dict
 
     The weights are not touched; the card's ``evaluation`` is replaced (the
     content codes' spread, which needs the training state, is kept from the
-    old card) and ``evaluation_time_s`` updated, and its ``stick_range``
+    old card) and ``evaluation_time_s`` updated, and its ``speed_floor``
     measured again on the dataset. For a model card made before a change of
     the evaluation, of the few-shot embedding or of the users' draws:
     ``use`` sets how the users draw (``USE_FIELDS`` of the configuration,
@@ -764,7 +764,7 @@ def reevaluate(demos: str | Path | Demonstrations, out: str | Path, *, use: dict
                               value=err.get("input")) from None
         model.cfg = cfg
         card["config"] = cfg.model_dump()
-    card["stick_range"] = stick_ranges(data, card["persons"])
+    card["speed_floor"] = speed_floors(data, card["persons"])
     save_card(card, out)  # the users of the evaluation load the card from disk
     t0 = time.perf_counter()
     ev = evaluate_model(model, card, data, out, stream=stream)

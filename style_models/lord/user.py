@@ -81,9 +81,9 @@ class LordParams(BaseModel):
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
     joint_hold: bool | None = Field(None, description="draw both stick axes' release / hold / move class "
                                     "from one uniform (LordConfig.joint_hold); default: as the model's card")
-    stick_range: bool | None = Field(None, description="keep each stick axis within the range the person's "
-                                     "demonstrations span (LordConfig.stick_range); default: as the model's "
-                                     "card")
+    speed_floor: bool | None = Field(None, description="never push the speed axis below the lowest the "
+                                     "person's demonstrations show (LordConfig.speed_floor); default: as the "
+                                     "model's card")
 
 
 def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
@@ -107,14 +107,13 @@ def first_k(demos: Any, k: int) -> Any:
     return demos.select(np.isin(np.arange(len(demos)), chosen))
 
 
-def stick_range(demos: Any) -> np.ndarray:
-    """(2, 2): each stick axis's lowest and highest deflection in ``demos`` (rows: speed, turn)."""
-    j = np.asarray(demos.arrays["joystick"], dtype=float)
-    return np.stack([j.min(0), j.max(0)], 1)
+def speed_floor(demos: Any) -> float:
+    """The lowest speed deflection (stick axis 0) in ``demos``: 0 for a person who never backs up."""
+    return float(np.min(demos.arrays["joystick"][:, 0]))
 
 
-def stick_ranges(demos: Any, persons: list[str]) -> dict[str, list[list[float]]]:
-    """The card's ``stick_range``: each of ``persons``' :func:`stick_range` over its training split.
+def speed_floors(demos: Any, persons: list[str]) -> dict[str, float]:
+    """The card's ``speed_floor``: each of ``persons``' :func:`speed_floor` over its training split.
 
     Over all its episodes when none is in the split.
     """
@@ -122,19 +121,19 @@ def stick_ranges(demos: Any, persons: list[str]) -> dict[str, list[list[float]]]
     for p in persons:
         mine = demos.label == p
         train = mine & (demos.split == "train")
-        out[p] = stick_range(demos.select(train if train.any() else mine)).tolist()
+        out[p] = speed_floor(demos.select(train if train.any() else mine))
     return out
 
 
-def card_range(card: dict[str, Any], person: str, where: str) -> np.ndarray:
-    """A trained person's stick range (2, 2) from the model card, a clear error when the card has none."""
-    r = (card.get("stick_range") or {}).get(person)
+def card_floor(card: dict[str, Any], person: str, where: str) -> float:
+    """A trained person's speed floor from the model card, a clear error when the card has none."""
+    r = (card.get("speed_floor") or {}).get(person)
     if r is None:
-        raise ConfigError(f"the model card has no stick range of {person!r} (a card made before "
-                          "stick_range existed): add it with `sctest train lord --demos DIR --out MODEL "
-                          "--evaluate-only` on the model's dataset, or set stick_range: false",
-                          path=f"{where}.stick_range", value=True)
-    return np.asarray(r, dtype=float).reshape(2, 2)
+        raise ConfigError(f"the model card has no speed floor of {person!r} (a card made before "
+                          "speed_floor existed): add it with `sctest train lord --demos DIR --out MODEL "
+                          "--evaluate-only` on the model's dataset, or set speed_floor: false",
+                          path=f"{where}.speed_floor", value=True)
+    return float(r)
 
 
 def person_code(model: Any, card: dict[str, Any], person: str, where: str) -> np.ndarray:
@@ -232,7 +231,7 @@ class LordUser:
 
     def __init__(self, model: Any, card: dict[str, Any], code: np.ndarray, *, label: str = "",
                  temperature: float = 1.0, joint_hold: bool | None = None,
-                 stick_range: np.ndarray | None = None) -> None:
+                 speed_floor: float | None = None) -> None:
         import torch
 
         self.model = model
@@ -242,8 +241,8 @@ class LordUser:
         self.label = label
         self.temperature = float(temperature)
         self.joint_hold = bool(self.cfg.joint_hold if joint_hold is None else joint_hold)
-        #: (2, 2) lowest / highest deflection per axis the draws are kept in (None: the stick's own [-1, 1])
-        self.stick_range = None if stick_range is None else np.asarray(stick_range, dtype=float).reshape(2, 2)
+        #: the lowest speed deflection it draws (None: the stick's own -1)
+        self.speed_floor = None if speed_floor is None else float(speed_floor)
         self._style = torch.from_numpy(self.code)[None]
         self._consts: Any = None  # Driver.constants of the code, made at the first step of an episode
         self._step_in: _StepInput | None = None
@@ -300,8 +299,8 @@ class LordUser:
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
                         self.cfg.sigma_min, self.joint_hold)
-        if self.stick_range is not None:
-            j = np.clip(j, self.stick_range[:, 0], self.stick_range[:, 1])
+        if self.speed_floor is not None:
+            j[0] = max(j[0], self.speed_floor)
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -472,7 +471,7 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
     where = f"lord:{rest}"
     p = _params(params, where)
     model, card = load_cached(p.model)
-    use_range = model.cfg.stick_range if p.stick_range is None else p.stick_range
+    floored = model.cfg.speed_floor if p.speed_floor is None else p.speed_floor
     if rest.startswith("demos="):
         from style_models.demos import Demonstrations
 
@@ -499,12 +498,12 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
                                           embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
-        kept = stick_range(first_k(demos, p.k)) if use_range else None
+        floor = speed_floor(first_k(demos, p.k)) if floored else None
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
-                        joint_hold=p.joint_hold, stick_range=kept)
-    kept = card_range(card, rest, where) if use_range and rest in card["persons"] else None
+                        joint_hold=p.joint_hold, speed_floor=floor)
+    floor = card_floor(card, rest, where) if floored and rest in card["persons"] else None
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
-                    joint_hold=p.joint_hold, stick_range=kept)
+                    joint_hold=p.joint_hold, speed_floor=floor)
 
 
 def make_lord_paper(rest: str, params: Mapping[str, Any] | None = None) -> PaperUser:

@@ -424,35 +424,33 @@ def test_a_joint_hold_model_and_the_baselines_beside_it_draw_both_axes_together(
         assert len(seen) > 10 and set(seen) == {asked}
 
 
-def test_a_stick_range_model_and_the_baselines_beside_it_keep_the_persons_range(run, model_dir, demos_dir):
-    """``stick_range`` in a model's card: the evaluation gives a BC person its range from the card and a
-    demos= baseline the range of its own demonstrations, and a baseline user keeps its draws within it."""
+def test_a_speed_floor_model_and_the_baselines_beside_it_keep_the_persons_floor(run, model_dir, demos_dir):
+    """``speed_floor`` in a model's card: the evaluation gives a BC person its floor from the card and a
+    demos= baseline the floor of its own demonstrations, and a baseline user never draws below it."""
     from harness.registry import make_user
     from style_models.fidelity.baselines import TARGET, BaselineConfig, BaselineUser
     from style_models.fidelity.evaluate import _sampled_as
-    from style_models.lord.user import first_k, stick_range
+    from style_models.lord.user import first_k, speed_floor
 
     card = json.loads((model_dir / "model.json").read_text())
     assert _sampled_as(card) == {} and _sampled_as(card, TRAINED[0]) == {}
-    card["config"]["stick_range"] = True
-    assert _sampled_as(card) == {"stick_range": True}
-    assert _sampled_as(card, TRAINED[1]) == {"stick_range": card["stick_range"][TRAINED[1]]}
+    card["config"]["speed_floor"] = True
+    assert _sampled_as(card) == {"speed_floor": True}
+    assert _sampled_as(card, TRAINED[1]) == {"speed_floor": card["speed_floor"][TRAINED[1]]}
     path = K.straight(6.0)
     bc = str(run[0] / "baselines" / "model0" / "bc")
-    narrow = [[0.0, 0.1], [-0.02, 0.02]]
-    kept = K.run(make_user(TARGET, {"model": bc, "person": "weaver", "stick_range": narrow}), path,
-                 seconds=5)["j"]
-    free = K.run(make_user(TARGET, {"model": bc, "person": "weaver"}), path, seconds=5)["j"]
-    assert kept[:, 0].min() >= 0.0 and kept[:, 0].max() <= 0.1 and np.abs(kept[:, 1]).max() <= 0.02
-    assert free[:, 0].max() > 0.15 and np.abs(free[:, 1]).max() > 0.03
+    floored = make_user(TARGET, {"model": bc, "person": "weaver", "speed_floor": 0.0})
+    kept = K.run(floored, path, seconds=8)["j"]
+    free = K.run(make_user(TARGET, {"model": bc, "person": "weaver"}), path, seconds=8)["j"]
+    assert kept[:, 0].min() == 0.0 and free[:, 0].min() < 0.0  # the tiny BC backs up unless floored
     cvae = str(run[0] / "baselines" / "model0" / "cvae")
-    u = BaselineUser(BaselineConfig(model=cvae, demos=str(demos_dir), label="tremor", k=2, stick_range=True))
+    u = BaselineUser(BaselineConfig(model=cvae, demos=str(demos_dir), label="tremor", k=2, speed_floor=True))
     d = Demonstrations.load(demos_dir)
-    np.testing.assert_array_equal(u.stick_range, stick_range(first_k(d.select(d.label == "tremor"), 2)))
-    with pytest.raises(ConfigError, match="range of demos="):
-        BaselineUser(BaselineConfig(model=bc, person="weaver", stick_range=True))
-    with pytest.raises(ConfigError, match="lo <= hi"):
-        BaselineUser(BaselineConfig(model=bc, person="weaver", stick_range=[[0.5, 0.1], [0, 0]]))
+    assert u.speed_floor == speed_floor(first_k(d.select(d.label == "tremor"), 2)) < 0.0
+    with pytest.raises(ConfigError, match="lowest speed deflection of demos="):
+        BaselineUser(BaselineConfig(model=bc, person="weaver", speed_floor=True))
+    with pytest.raises(ConfigError, match=r"in \[-1, 1\]"):
+        BaselineUser(BaselineConfig(model=bc, person="weaver", speed_floor=1.5))
 
 
 def test_kinematic_rollout_of_the_recorded_commands_follows_the_recording(demos_dir):

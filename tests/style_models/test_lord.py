@@ -652,86 +652,82 @@ def test_few_shot_prior_pulls_the_code_toward_the_trained_codes(trained, demos_d
 
 
 def _with_card(src: Path, dst: Path, **changes) -> Path:
-    """A copy of the model in ``src`` whose card's ``config`` (and, with ``stick_range``, ranges) changed."""
+    """A copy of the model in ``src`` whose card's ``config`` (and, with ``floors``, speed floors) changed."""
     import shutil
 
     shutil.copytree(src, dst)
     card = json.loads((dst / "model.json").read_text())
-    ranges = changes.pop("ranges", None)
+    floors = changes.pop("floors", None)
     card["config"].update(changes)
-    if ranges is not None:
-        card["stick_range"] = ranges
+    if floors is not None:
+        card["speed_floor"] = floors
     (dst / "model.json").write_text(json.dumps(card))
     return dst
 
 
-def test_a_user_keeps_each_stick_axis_within_its_persons_demonstrated_range(trained, demos_dir, tmp_path):
-    """``stick_range``: the card keeps each trained person's lowest and highest deflection per axis over its
-    training split; with the setting on, a ``lord:`` user never draws outside it (a trained person: the
-    card's; a new person: its K demonstrations'), off it draws where its head says."""
+def test_a_user_never_pushes_the_speed_axis_below_its_persons_lowest(trained, demos_dir, tmp_path):
+    """``speed_floor``: the card keeps each trained person's lowest speed deflection over its training
+    split; with the setting on, a ``lord:`` user never draws below it (a trained person: the card's; a new
+    person: its K demonstrations'), off it draws where its head says (the tiny model backs up)."""
     from style_models.demos import Demonstrations
-    from style_models.lord.user import first_k, stick_range
+    from style_models.lord.user import first_k, speed_floor
 
     out, model, card = trained
     d = Demonstrations.load(demos_dir)
     for p in PERSONS:
-        j = d.arrays["joystick"][np.concatenate([np.arange(d.offsets[i], d.offsets[i + 1]) for i in
-                                                 np.flatnonzero((d.label == p) & (d.split == "train"))])]
-        assert np.allclose(card["stick_range"][p], [[j[:, 0].min(), j[:, 0].max()],
-                                                    [j[:, 1].min(), j[:, 1].max()]])
-    assert card["config"]["stick_range"] is False  # off unless asked (LordConfig default)
-    # a range far narrower than the weaver's: kept at every step once on, exceeded with it off
-    narrow = {p: [[0.0, 0.15], [-0.03, 0.03]] for p in card["persons"]}
-    on = _with_card(out, tmp_path / "on", stick_range=True, ranges=narrow)
+        mine = np.flatnonzero((d.label == p) & (d.split == "train"))
+        rows = [np.arange(d.offsets[i], d.offsets[i + 1]) for i in mine]
+        assert card["speed_floor"][p] == d.arrays["joystick"][np.concatenate(rows), 0].min()
+    assert card["config"]["speed_floor"] is False  # off unless asked (LordConfig default)
+    # a floor above the weaver's: kept at every step once on, undercut with it off
+    on = _with_card(out, tmp_path / "on", speed_floor=True, floors={p: 0.1 for p in card["persons"]})
     kept = rollout(make_user("lord:weaver", {"model": str(on)}), seconds=8)["j"]
-    free = rollout(make_user("lord:weaver", {"model": str(on), "stick_range": False}), seconds=8)["j"]
-    assert kept[:, 0].min() >= 0.0 and kept[:, 0].max() <= 0.15 and np.abs(kept[:, 1]).max() <= 0.03
-    assert kept[:, 0].max() == 0.15 and np.abs(kept[:, 1]).max() == 0.03  # it pushes to the edge
-    assert free[:, 0].max() > 0.2 and np.abs(free[:, 1]).max() > 0.05
-    asked = rollout(make_user("lord:weaver", {"model": str(out), "stick_range": True}), seconds=8)["j"]
-    r = np.asarray(card["stick_range"]["weaver"])
-    assert np.all(asked >= r[:, 0]) and np.all(asked <= r[:, 1])
-    # a new person: the range of the K demonstrations its code is found from
+    free = rollout(make_user("lord:weaver", {"model": str(on), "speed_floor": False}), seconds=8)["j"]
+    assert kept[:, 0].min() == 0.1 and free[:, 0].min() < 0.0  # pushed to the floor, and below it without
+    asked = make_user("lord:weaver", {"model": str(out), "speed_floor": True})
+    assert asked.speed_floor == card["speed_floor"]["weaver"]
+    assert rollout(asked, seconds=8)["j"][:, 0].min() >= card["speed_floor"]["weaver"]
+    # a new person: the lowest of the K demonstrations its code is found from
     u = make_user(f"lord:demos={demos_dir}", {"model": str(on), "label": "tremor", "k": 2, "steps": 20})
     tremor = d.select(d.label == "tremor")
-    np.testing.assert_array_equal(u.stick_range, stick_range(first_k(tremor, 2)))
-    assert u.stick_range[0, 0] < r[0, 0] or u.stick_range[1, 1] > r[1, 1]  # not the weaver's
-    # a card made before the ranges: a clear error naming the setting, or the range added by --evaluate-only
-    old = _with_card(out, tmp_path / "old", stick_range=True)
+    assert u.speed_floor == speed_floor(first_k(tremor, 2)) < 0.0  # the tremor pushes the stick back
+    assert speed_floor(first_k(tremor, 2)) != card["speed_floor"]["tremor"]  # 2 demos, not the split
+    # a card made before the floors: a clear error naming the setting (--evaluate-only adds them)
+    old = _with_card(out, tmp_path / "old", speed_floor=True)
     card_old = json.loads((old / "model.json").read_text())
-    del card_old["stick_range"]
+    del card_old["speed_floor"]
     (old / "model.json").write_text(json.dumps(card_old))
-    with pytest.raises(ConfigError, match="no stick range of 'weaver'.*evaluate-only") as e:
+    with pytest.raises(ConfigError, match="no speed floor of 'weaver'.*evaluate-only") as e:
         make_user("lord:weaver", {"model": str(old)})
-    assert e.value.path == "lord:weaver.stick_range"
+    assert e.value.path == "lord:weaver.speed_floor"
 
 
 def test_evaluate_only_changes_how_the_users_draw_and_nothing_else(trained, demos_dir, tmp_path, capsys):
-    """``sctest train lord --evaluate-only --set``: only ``joint_hold`` / ``stick_range`` change on a trained
-    model's card (its ranges measured again), the weights stay bit for bit; a training setting is refused."""
+    """``sctest train lord --evaluate-only --set``: only ``joint_hold`` / ``speed_floor`` change on a trained
+    model's card (its floors measured again), the weights stay bit for bit; a training setting is refused."""
     from harness.cli import main
 
     out, _, card = trained
     m = _with_card(out, tmp_path / "m")
     cm = json.loads((m / "model.json").read_text())
-    del cm["stick_range"]
+    del cm["speed_floor"]
     (m / "model.json").write_text(json.dumps(cm))
     weights = (m / "model.pt").read_bytes()
     args = ["train", "lord", "--demos", str(demos_dir), "--out", str(m), "--evaluate-only"]
-    assert main([*args, "--set", "stick_range=true", "--set", "joint_hold=true"]) == 0
+    assert main([*args, "--set", "speed_floor=true", "--set", "joint_hold=true"]) == 0
     got = json.loads((m / "model.json").read_text())
-    assert got["config"]["stick_range"] is True and got["config"]["joint_hold"] is True
-    assert got["stick_range"] == card["stick_range"] and (m / "model.pt").read_bytes() == weights
-    assert {k: v for k, v in got["config"].items() if k not in ("stick_range", "joint_hold")} == \
-        {k: v for k, v in card["config"].items() if k not in ("stick_range", "joint_hold")}
+    assert got["config"]["speed_floor"] is True and got["config"]["joint_hold"] is True
+    assert got["speed_floor"] == card["speed_floor"] and (m / "model.pt").read_bytes() == weights
+    assert {k: v for k, v in got["config"].items() if k not in ("speed_floor", "joint_hold")} == \
+        {k: v for k, v in card["config"].items() if k not in ("speed_floor", "joint_hold")}
     u = make_user("lord:weaver", {"model": str(m)})
-    assert u.joint_hold and np.array_equal(u.stick_range, np.asarray(card["stick_range"]["weaver"]))
+    assert u.joint_hold and u.speed_floor == card["speed_floor"]["weaver"]
     capsys.readouterr()
     assert main([*args, "--set", "driver_epochs=3"]) == 2
     err = capsys.readouterr().err
-    assert "driver_epochs" in err and "joint_hold, stick_range" in err and "model.json" in err
-    assert main([*args, "--set", "stick_range=perhaps"]) == 2
-    assert "stick_range" in capsys.readouterr().err
+    assert "driver_epochs" in err and "joint_hold, speed_floor" in err and "model.json" in err
+    assert main([*args, "--set", "speed_floor=perhaps"]) == 2
+    assert "speed_floor" in capsys.readouterr().err
     assert json.loads((m / "model.json").read_text())["config"] == got["config"]  # nothing lost
 
 
@@ -739,14 +735,13 @@ def test_closed_loop_rounds_draw_per_axis_unless_asked_to_draw_as_the_users():
     """``dagger_draws``: per_axis keeps every shipped recipe's rounds (and weights) whatever the users do."""
     from style_models.lord.dagger import closed_loop_draws
 
-    card = {"stick_range": {"a": [[0.0, 0.5], [-0.2, 0.3]]}}
-    users = LordConfig.tiny(joint_hold=True, stick_range=True)
-    assert closed_loop_draws(users, card, "a") == {"joint_hold": False, "stick_range": None}
-    both = LordConfig.tiny(joint_hold=True, stick_range=True, dagger_draws="as_users")
-    got = closed_loop_draws(both, card, "a")
-    assert got["joint_hold"] is True and np.array_equal(got["stick_range"], [[0.0, 0.5], [-0.2, 0.3]])
+    card = {"speed_floor": {"a": -0.2}}
+    users = LordConfig.tiny(joint_hold=True, speed_floor=True)
+    assert closed_loop_draws(users, card, "a") == {"joint_hold": False, "speed_floor": None}
+    both = LordConfig.tiny(joint_hold=True, speed_floor=True, dagger_draws="as_users")
+    assert closed_loop_draws(both, card, "a") == {"joint_hold": True, "speed_floor": -0.2}
     got = closed_loop_draws(LordConfig.tiny(dagger_draws="as_users"), card, "a")
-    assert got == {"joint_hold": False, "stick_range": None}
+    assert got == {"joint_hold": False, "speed_floor": None}
 
 
 def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir, tmp_path, monkeypatch):
