@@ -49,7 +49,7 @@ def inference(model_dir: str | None, n: int) -> dict:
     import torch
 
     from harness.registry import make_user
-    from style_models.lord.user import DEFAULT_MODEL, PRIOR, LordUser, embed_demos, load_cached, person_code
+    from style_models.lord.user import DEFAULT_MODEL, PRIOR, embed_demos, load_cached
 
     model, card = load_cached(model_dir)
     person = card["persons"][0]
@@ -72,9 +72,11 @@ def inference(model_dir: str | None, n: int) -> dict:
     out["clearance"] = bool(model.cfg.clearance)
     out["history"] = int(model.cfg.history)
     out["clearance_ms"] = 1e3 * _time(lambda: clearance(obs[0]), n)
+    spec = {"model": str(model_dir or DEFAULT_MODEL)}
+    out["joint_hold"], out["speed_floor"] = bool(model.cfg.joint_hold), bool(model.cfg.speed_floor)
     for threads in (1, os.cpu_count() or 1):
         torch.set_num_threads(threads)
-        user = LordUser(model, card, person_code(model, card, person, "bench"))
+        user = make_user(f"lord:{person}", spec)  # drawn as the card says (the shipped: joint, floored)
         user.reset(K.scenario(), np.random.default_rng(0))
         it = iter(obs * 3)
         out[f"act_ms_threads{threads}"] = 1e3 * _time(lambda u=user, it=it: u.act(next(it)), n)
@@ -101,6 +103,18 @@ def inference(model_dir: str | None, n: int) -> dict:
         out[f"driver_batch64_ms_per_step_threads{threads}"] = 1e3 * t / 64
     torch.set_num_threads(1)
     out["act_vs_planner"] = out["act_ms_threads1"] / out["planner_act_ms"]
+    # the card's draws against the axes drawn apart, unfloored (before session 16), interleaved in rounds
+    users = {"card": make_user(f"lord:{person}", spec),
+             "apart": make_user(f"lord:{person}", {**spec, "joint_hold": False, "speed_floor": False})}
+    times: dict[str, list[float]] = {k: [] for k in users}
+    for _ in range(5):
+        for k, u in users.items():
+            u.reset(K.scenario(), np.random.default_rng(0))
+            it = iter(obs * 3)
+            times[k].append(_time(lambda u=u, it=it: u.act(next(it)), max(40, n // 5)))
+    out["act_card_draws_ms"] = 1e3 * float(np.median(times["card"]))
+    out["act_apart_draws_ms"] = 1e3 * float(np.median(times["apart"]))
+    out["card_vs_apart_draws"] = out["act_card_draws_ms"] / out["act_apart_draws_ms"]
     # a new person's code from K = 3 demonstrations (lord:demos=...), once per objective
     few = sorted((Path(model_dir or DEFAULT_MODEL) / "few_shot").glob("*/demos.npz"))
     if few:
@@ -206,8 +220,13 @@ def main() -> int:
         f"| lidar clearance input (`clearance: true` models only; 180 rays; inside the `act` row when "
         f"the model has it) | {inf['clearance_ms']:.3f} ms | |",
         f"| baseline: `planner` user `act` | {inf['planner_act_ms']:.3f} ms | |",
+        f"| `lord:` act, the card's draws (joint_hold {inf['joint_hold']}, speed_floor "
+        f"{inf['speed_floor']}), interleaved with the next row | {inf['act_card_draws_ms']:.3f} ms | |",
+        f"| baseline: `lord:` act, the axes drawn apart, unfloored (before session 16) | "
+        f"{inf['act_apart_draws_ms']:.3f} ms | |",
         "",
-        f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the driver at batch 1 (the code's "
+        f"`lord:` act / planner act: {inf['act_vs_planner']:.0f}x; the card's draws / the axes drawn apart: "
+        f"{inf['card_vs_apart_draws']:.2f}x; the driver at batch 1 (the code's "
         "constants made once per episode, the weights detached from autograd, in `inference_mode`: the same "
         "bits, tested) "
         f"{inf['driver_every_call_batch1_ms_threads1'] / inf['driver_batch1_ms_threads1']:.2f}x quicker than "

@@ -33,7 +33,13 @@ sees 40 steps of history and the lidar clearance (``clearance``, the free
 distance ahead and the nearest hit: what the synthetic persons slow and wait
 on), hidden in a quarter of its training samples (``clearance_dropout``) so
 that demonstrations recorded without a lidar still give a new person's code.
-Everything is explained, with what it bought, in docs/style-model.md.
+Since session 16 its users draw both stick axes' hold / release / move
+class together (``joint_hold``) and never push the speed axis below the
+lowest their person's demonstrations show (``speed_floor``): how the users
+draw, not how the model trains (the closed-loop round draws per axis as
+before, ``dagger_draws: per_axis``), so the weights are those of the
+recipe before, bit for bit. Everything is explained, with what it bought,
+in docs/style-model.md.
 """
 
 from __future__ import annotations
@@ -52,7 +58,8 @@ SEED = 1
 #: The shipped model's settings (everything else: ``LordConfig`` defaults).
 SETTINGS = {"persons": PERSONS, "eval_few_shot": UNSEEN, "gen_hidden": 128, "eval_seeds": 2, "eval_scenes": 4,
             "sigma_min": 2e-4, "dagger_rounds": 1, "code_noise": 0.03, "driver_code_lr": 1.0,
-            "code_encoder_epochs": 5, "history": 40, "clearance": True, "clearance_dropout": 0.25}
+            "code_encoder_epochs": 5, "history": 40, "clearance": True, "clearance_dropout": 0.25,
+            "joint_hold": True, "speed_floor": True}
 #: The training population (``style_models.synthetic.POPULATION``), recorded apart on the same scenes.
 POPULATION = list(_POPULATION)
 OUT = Path(__file__).resolve().parent.parent / "pretrained"
