@@ -731,6 +731,23 @@ def test_evaluate_only_changes_how_the_users_draw_and_nothing_else(trained, demo
     assert json.loads((m / "model.json").read_text())["config"] == got["config"]  # nothing lost
 
 
+def test_how_the_users_draw_leaves_the_trained_weights_bit_for_bit(demos_dir, tmp_path):
+    """``joint_hold`` and ``speed_floor`` are not training settings: with the closed-loop rounds drawing per
+    axis (the default) the weights are those without them, bit for bit (what lets the shipped card take them
+    and the documented command still give the shipped weights); drawn as the users do, they differ."""
+    base = dict(stage1_epochs=2, stage2_epochs=1, driver_epochs=1, dagger_rounds=1, dagger_epochs=1,
+                dagger_scenes=2)
+    weights = {}
+    for name, extra in (("plain", {}), ("users", {"joint_hold": True, "speed_floor": True}),
+                        ("as_users", {"joint_hold": True, "speed_floor": True, "dagger_draws": "as_users"})):
+        card = train(demos_dir, tmp_path / name, LordConfig.tiny(**base, **extra), stream=None, evaluate=False)
+        assert card["config"]["speed_floor"] is bool(extra) and card["speed_floor"]["tremor"] < 0.0
+        weights[name] = torch.load(tmp_path / name / "model.pt", weights_only=True)
+    for k in weights["plain"]:
+        assert torch.equal(weights["plain"][k], weights["users"][k]), k
+    assert any(not torch.equal(weights["plain"][k], weights["as_users"][k]) for k in weights["plain"])
+
+
 def test_closed_loop_rounds_draw_per_axis_unless_asked_to_draw_as_the_users():
     """``dagger_draws``: per_axis keeps every shipped recipe's rounds (and weights) whatever the users do."""
     from style_models.lord.dagger import closed_loop_draws
