@@ -8,7 +8,10 @@
 
 :class:`LordUser` is the driver: the person's style code plus what the user
 sees (``style_models.lord.features``) give a distribution over the next deflection of
-each stick axis, sampled with the episode's generator. :class:`PaperUser`
+each stick axis, sampled with the episode's generator (both axes' class from
+one uniform with ``joint_hold``; never below the person's lowest speed
+deflection with ``speed_floor``: a trained person's from the card, a new
+person's from its K demonstrations). :class:`PaperUser`
 keeps the paper's form: the Stage-2 encoders and the generator reconstruct
 the window whose last pose is the prediction; the predicted next pose is
 turned into ``(v, omega)``. Both keep the history they need (at rest at the
