@@ -41,6 +41,9 @@ from style_models.lord import head
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "pretrained"
 #: Default weight of the few-shot code's pull toward the trained codes (``embed_demos``; docs/style-model.md).
 PRIOR = 1.0
+#: The number of demonstrations at which the pull has the weight ``prior``; with ``n`` it has
+#: ``prior * PRIOR_K / n`` (:func:`prior_weight`).
+PRIOR_K = 3
 
 _MODELS: dict[tuple[Any, ...], tuple[Any, dict[str, Any]]] = {}
 _CODES: dict[tuple[Any, ...], np.ndarray] = {}
@@ -80,7 +83,8 @@ class LordParams(BaseModel):
     label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
     steps: int = Field(300, ge=1, description="optimisation steps for a new person's code")
     prior: float = Field(PRIOR, ge=0, description="weight of the pull of a new person's optimised code "
-                         "toward the nearest trained persons' codes (0: none)")
+                         "toward the nearest trained persons' codes at K = 3 demonstrations (0: none); "
+                         "with K it is prior x 3 / K, so more demonstrations pull less")
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
     joint_hold: bool | None = Field(None, description="draw both stick axes' release / hold / move class "
                                     "from one uniform (LordConfig.joint_hold); default: as the model's card")
@@ -137,6 +141,17 @@ def card_floor(card: dict[str, Any], person: str, where: str) -> float:
                           "--evaluate-only` on the model's dataset, or set speed_floor: false",
                           path=f"{where}.speed_floor", value=True)
     return float(r)
+
+
+def prior_weight(prior: float, n: int) -> float:
+    """The weight of a new code's pull toward the trained codes, fitted on ``n`` demonstrations.
+
+    ``prior`` at :data:`PRIOR_K` demonstrations (exactly: the documented K = 3 codes are those of
+    before session 16), ``prior * PRIOR_K / n`` otherwise: the fit's reconstruction and likelihood
+    are means over the demonstrations, so a fixed pull would count as much against ten of them as
+    against one, where a posterior's prior counts less the more data there is.
+    """
+    return float(prior) if n == PRIOR_K else float(prior) * PRIOR_K / n
 
 
 def person_code(model: Any, card: dict[str, Any], person: str, where: str) -> np.ndarray:
@@ -390,10 +405,12 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     demonstrations with every network frozen: the generator's reconstruction
     of their windows (Eq. 1, with content codes fitted alongside, started at
     the content encoder's) plus the driver's likelihood of their commands,
-    plus ``prior`` times a soft distance to the trained persons' codes
-    (``-logsumexp(-d2)``, ``d2`` the squared distance to each code in units
-    of the codes' spread per dimension): it keeps a style the model cannot
-    compose from wandering out of the region its driver was trained on.
+    plus :func:`prior_weight` (``prior`` at 3 demonstrations) times a soft
+    distance to the trained persons' codes (``-logsumexp(-d2)``, ``d2`` the
+    squared distance to each code in units of the codes' spread per
+    dimension): it keeps a style the model cannot compose from wandering out
+    of the region its driver was trained on, and weighs less the more
+    demonstrations there are (the fit's terms are means over them).
     """
     import torch
 
@@ -401,6 +418,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
 
     cfg = model.cfg
     sub = first_k(demos, k)
+    pull = prior_weight(prior, len(sub))
     w = sub.windows(cfg.window, cfg.stride, form="canonical", pad=cfg.window - 1)
     if len(w) == 0:
         raise DataError(f"no window of {cfg.window} frames in the {k} demonstrations")
@@ -432,9 +450,9 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
             out = model.drive(xs[j], code.expand(len(j), -1))
             nll = head.nll(out, tt[j], pt[j], cfg.components, cfg.sigma_min).mean()
             loss = rec + nll + cfg.content_l2 * (content[i] ** 2).sum(1).mean()
-            if prior:
+            if pull:
                 d2 = ((code[None] - styles) ** 2).sum(1) / scale
-                loss = loss - prior * torch.logsumexp(-d2, 0)
+                loss = loss - pull * torch.logsumexp(-d2, 0)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -450,20 +468,24 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
 EMBED_FILES = ("lord/nets.py", "lord/head.py", "lord/features.py", "windows.py")
 
 
-def _source_digest(fn: Any, files: tuple[str, ...] = ()) -> str:
+def _source_digest(fns: Any, files: tuple[str, ...] = ()) -> str:
     import hashlib
     import inspect
 
-    h = hashlib.sha256(inspect.getsource(fn).encode())
+    h = hashlib.sha256()
+    for fn in fns if isinstance(fns, tuple) else (fns,):
+        h.update(inspect.getsource(fn).encode())
     root = Path(__file__).resolve().parent.parent
     for f in files:
         h.update((root / f).read_bytes())
     return h.hexdigest()[:16]
 
 
-#: Part of a cached code's key (``codecache``): an edit of ``embed_demos`` or of :data:`EMBED_FILES` never
-#: gets an old code.
-EMBED_SOURCE = _source_digest(embed_demos, EMBED_FILES)
+#: The functions of this file ``embed_demos`` runs (itself included).
+EMBED_FUNCTIONS = (embed_demos, first_k, prior_weight)
+#: Part of a cached code's key (``codecache``): an edit of :data:`EMBED_FUNCTIONS` or of :data:`EMBED_FILES`
+#: never gets an old code.
+EMBED_SOURCE = _source_digest(EMBED_FUNCTIONS, EMBED_FILES)
 
 
 # --------------------------------------------------------------------------- registry factories

@@ -813,15 +813,39 @@ def test_a_cached_codes_key_covers_the_files_the_embedding_runs(tmp_path, monkey
 
     root = Path(U.__file__).resolve().parent.parent
     assert all((root / f).exists() for f in U.EMBED_FILES) and "lord/nets.py" in U.EMBED_FILES
-    assert U._source_digest(U.embed_demos, U.EMBED_FILES) == U.EMBED_SOURCE
+    assert U._source_digest(U.EMBED_FUNCTIONS, U.EMBED_FILES) == U.EMBED_SOURCE
     fake = tmp_path / "style_models"
     for f in U.EMBED_FILES:
         (fake / f).parent.mkdir(parents=True, exist_ok=True)
         (fake / f).write_bytes((root / f).read_bytes())
     monkeypatch.setattr(U, "__file__", str(fake / "lord" / "user.py"))
-    assert U._source_digest(U.embed_demos, U.EMBED_FILES) == U.EMBED_SOURCE
+    assert U._source_digest(U.EMBED_FUNCTIONS, U.EMBED_FILES) == U.EMBED_SOURCE
     (fake / "lord" / "nets.py").write_bytes((root / "lord" / "nets.py").read_bytes() + b"# edited\n")
-    assert U._source_digest(U.embed_demos, U.EMBED_FILES) != U.EMBED_SOURCE
+    assert U._source_digest(U.EMBED_FUNCTIONS, U.EMBED_FILES) != U.EMBED_SOURCE
+
+
+def test_a_new_codes_pull_toward_the_trained_codes_weighs_less_the_more_demonstrations(trained, demos_dir,
+                                                                                      monkeypatch):
+    """``prior_weight``: ``prior`` at 3 demonstrations exactly, ``prior * 3 / n`` at ``n``; ``embed_demos``
+    fits with it (a weight of 0 gives the unpulled code, bit for bit), and the key of a cached code covers
+    it."""
+    from style_models.demos import Demonstrations
+    from style_models.lord import user as U
+
+    assert U.prior_weight(1.0, 3) == 1.0 and U.prior_weight(0.1, 3) == 0.1  # the K = 3 codes of before
+    assert U.prior_weight(1.0, 1) == 3.0 and U.prior_weight(1.0, 10) == pytest.approx(0.3)
+    assert U.prior_weight(2.0, 6) == 1.0 and U.prior_weight(0.0, 1) == 0.0
+    assert U.prior_weight in U.EMBED_FUNCTIONS and U.first_k in U.EMBED_FUNCTIONS
+    _, model, card = trained
+    d = Demonstrations.load(demos_dir)
+    weaver = d.select(d.label == "weaver")
+    free = embed_demos(model, card, weaver, k=1, steps=30, prior=0.0)
+    pulled = embed_demos(model, card, weaver, k=1, steps=30, prior=1.0)
+    assert not np.array_equal(free, pulled)
+    seen = []
+    monkeypatch.setattr(U, "prior_weight", lambda prior, n: seen.append((prior, n)) or 0.0)
+    np.testing.assert_array_equal(embed_demos(model, card, weaver, k=1, steps=30, prior=1.0), free)
+    assert seen == [(1.0, 1)]
 
 
 def test_cli_trains_a_tiny_model(demos_dir, tmp_path, capsys):
