@@ -740,7 +740,8 @@ def test_how_the_users_draw_leaves_the_trained_weights_bit_for_bit(demos_dir, tm
     weights = {}
     for name, extra in (("plain", {}), ("users", {"joint_hold": True, "speed_floor": True}),
                         ("as_users", {"joint_hold": True, "speed_floor": True, "dagger_draws": "as_users"})):
-        card = train(demos_dir, tmp_path / name, LordConfig.tiny(**base, **extra), stream=None, evaluate=False)
+        cfg = LordConfig.tiny(**base, **extra)
+        card = train(demos_dir, tmp_path / name, cfg, stream=None, evaluate=False)
         assert card["config"]["speed_floor"] is bool(extra) and card["speed_floor"]["tremor"] < 0.0
         weights[name] = torch.load(tmp_path / name / "model.pt", weights_only=True)
     for k in weights["plain"]:
