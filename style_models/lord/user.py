@@ -88,9 +88,10 @@ class LordParams(BaseModel):
     temperature: float = Field(1.0, gt=0, description="sampling temperature of the driver's head")
     joint_hold: bool | None = Field(None, description="draw both stick axes' release / hold / move class "
                                     "from one uniform (LordConfig.joint_hold); default: as the model's card")
-    speed_floor: bool | None = Field(None, description="never push the speed axis below the lowest the "
-                                     "person's demonstrations show (LordConfig.speed_floor); default: as the "
-                                     "model's card")
+    speed_floor: bool | float | None = Field(
+        None, ge=-1.0, le=1.0, description="never push the speed axis below the lowest the person's "
+        "demonstrations show (true; LordConfig.speed_floor), below this deflection (a number in [-1, 1]: for "
+        "recordings whose stick jitters around its centre), or anywhere (false); default: as the model's card")
 
 
 def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
@@ -497,6 +498,7 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
     p = _params(params, where)
     model, card = load_cached(p.model)
     floored = model.cfg.speed_floor if p.speed_floor is None else p.speed_floor
+    given = None if isinstance(floored, bool) else float(floored)  # a floor of the user's own
     if rest.startswith("demos="):
         from style_models.demos import Demonstrations
 
@@ -523,10 +525,11 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
                                           embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
-        floor = speed_floor(first_k(demos, p.k)) if floored else None
+        floor = given if given is not None else speed_floor(first_k(demos, p.k)) if floored else None
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
                         joint_hold=p.joint_hold, speed_floor=floor)
-    floor = card_floor(card, rest, where) if floored and rest in card["persons"] else None
+    floor = (given if given is not None else card_floor(card, rest, where)
+             if floored and rest in card["persons"] else None)
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
                     joint_hold=p.joint_hold, speed_floor=floor)
 

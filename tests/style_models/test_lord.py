@@ -687,8 +687,15 @@ def test_a_user_never_pushes_the_speed_axis_below_its_persons_lowest(trained, de
     asked = make_user("lord:weaver", {"model": str(out), "speed_floor": True})
     assert asked.speed_floor == card["speed_floor"]["weaver"]
     assert rollout(asked, seconds=8)["j"][:, 0].min() >= card["speed_floor"]["weaver"]
+    # a floor of the user's own (a stick that jitters around its centre), for a trained or a new person
+    own = make_user("lord:weaver", {"model": str(out), "speed_floor": 0.2})
+    assert own.speed_floor == 0.2 and rollout(own, seconds=8)["j"][:, 0].min() == 0.2
+    with pytest.raises(ConfigError, match="speed_floor"):
+        make_user("lord:weaver", {"model": str(out), "speed_floor": -1.5})
     # a new person: the lowest of the K demonstrations its code is found from
     u = make_user(f"lord:demos={demos_dir}", {"model": str(on), "label": "tremor", "k": 2, "steps": 20})
+    assert make_user(f"lord:demos={demos_dir}", {"model": str(on), "label": "tremor", "k": 2, "steps": 20,
+                                                 "speed_floor": 0.0}).speed_floor == 0.0
     tremor = d.select(d.label == "tremor")
     assert u.speed_floor == speed_floor(first_k(tremor, 2)) < 0.0  # the tremor pushes the stick back
     assert speed_floor(first_k(tremor, 2)) != card["speed_floor"]["tremor"]  # 2 demos, not the split
