@@ -90,8 +90,9 @@ class LordParams(BaseModel):
                                     "from one uniform (LordConfig.joint_hold); default: as the model's card")
     speed_floor: bool | float | None = Field(
         None, ge=-1.0, le=1.0, description="never push the speed axis below the lowest the person's "
-        "demonstrations show (true; LordConfig.speed_floor), below this deflection (a number in [-1, 1]: for "
-        "recordings whose stick jitters around its centre), or anywhere (false); default: as the model's card")
+        "demonstrations show (true; LordConfig.speed_floor), below this deflection (a number in [-1, 1]: "
+        "for recordings whose stick jitters around its centre), or anywhere (false); default: as the "
+        "model's card")
 
 
 def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
