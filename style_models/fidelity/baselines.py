@@ -601,9 +601,8 @@ class BaselineUser:
         if not np.all(np.isfinite(out)):
             return self._fault(obs, "non-finite network output")
         j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
-                        self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold)
-        if self.speed_floor is not None:
-            j[0] = max(j[0], self.speed_floor)
+                        self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold,
+                        -1.0 if self.speed_floor is None else self.speed_floor)
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

@@ -318,9 +318,8 @@ class LordUser:
         if not _finite(out):
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
-                        self.cfg.sigma_min, self.joint_hold)
-        if self.speed_floor is not None:
-            j[0] = max(j[0], self.speed_floor)
+                        self.cfg.sigma_min, self.joint_hold,
+                        -1.0 if self.speed_floor is None else self.speed_floor)
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:

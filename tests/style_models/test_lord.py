@@ -205,6 +205,9 @@ def test_a_sampled_deflection_is_the_class_and_draw_its_four_numbers_say():
                 k = min(int(np.argmax(cum >= r[a])), M + 1)
                 want[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + T * sigma[a, k - 2] * z[a]
             np.testing.assert_allclose(got, np.clip(want, -1, 1), rtol=0, atol=1e-12, err_msg=f"{T} {n}")
+            # a speed floor (a user's speed_floor) lifts the speed axis alone, the same draws
+            floored = head.sample(out, prev, np.random.default_rng(seed), M, T, floor=0.0)
+            np.testing.assert_array_equal(floored, [max(got[0], 0.0), got[1]])
 
 
 def test_joint_sampling_holds_and_lets_go_of_both_axes_together_and_keeps_each_axis_own_classes():
