@@ -53,6 +53,7 @@ from style_models.lord import head
 from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
+from style_models.lord.user import FewShotConfig, FewShotLord  # noqa: F401 (the names FEW_SHOT_TARGET resolves)
 from style_models.lord.user import _History, first_k, speed_floor
 
 SCHEMA = "sctest.fidelity-baseline/1"
@@ -618,50 +619,6 @@ class BaselineUser:
 TARGET = "style_models.fidelity.baselines:BaselineUser"
 
 
-class FewShotConfig(BaseModel):
-    """Parameters of :class:`FewShotLord`."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    model: str = Field(description="LORD model directory")
-    demos: str = Field(description="demonstrations of the new person (directory)")
-    k: int = Field(3, ge=1, description="demonstrations used")
-    method: Literal["optimise", "encoder"] = Field("optimise", description="how the code is found")
-
-
-class FewShotLord:
-    """``lord:demos=PATH`` under a fixed name, so the episode seeds do not depend on where PATH lies.
-
-    The harness mixes a user's *name* into its episode seeds; the evaluation
-    writes the K demonstrations under its ``--out`` directory, so naming the
-    user ``lord:demos=OUT/...`` would make the numbers depend on ``--out``.
-    This wrapper (``style_models.fidelity.baselines:FewShotLord``) builds
-    the same :class:`style_models.lord.user.LordUser` through the registry
-    and forwards to it.
-    """
-
-    Config = FewShotConfig
-
-    def __init__(self, config: FewShotConfig) -> None:
-        from harness.registry import make_user
-
-        self.user = make_user(
-            f"lord:demos={config.demos}", {"model": config.model, "k": config.k, "method": config.method}
-        )
-        self.code = self.user.code
-        self.faults = self.user.faults
-
-    def __repr__(self) -> str:
-        return f"FewShotLord({self.user!r})"
-
-    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
-        """Forward."""
-        self.user.reset(scenario, rng)
-        self.faults = self.user.faults
-
-    def act(self, obs: Observation) -> Command:
-        """Forward."""
-        return self.user.act(obs)
-
-
+#: The name the evaluation gives its few-shot LORD users (kept since session 10: it is mixed into
+#: the episode seeds, so another would move every few-shot figure of ``evaluate-style``).
 FEW_SHOT_TARGET = "style_models.fidelity.baselines:FewShotLord"

@@ -313,6 +313,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     if not scenes:
         ev["in_loop"] = "no held-out scenes in the dataset's manifest"
         return ev
+    from style_models.lord.user import FEW_SHOT_TARGET
+
     mparams = {"model": str(out)}
     driven = [p for p in card["persons"] if p not in cfg.population]
     users: list[tuple[str, dict[str, Any], str]] = [(f"lord:{p}", mparams, f"lord:{p}") for p in driven]
@@ -320,8 +322,10 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
         sub = demos.select((demos.label == p) & (demos.split == "train"))
         d = out / "few_shot" / p
         sub.select(np.arange(len(sub)) < cfg.eval_k).save(d)
-        users.append((f"lord:demos={d}", {**mparams, "k": cfg.eval_k}, f"fewshot-opt:{p}"))
-        users.append((f"lord:demos={d}", {**mparams, "k": cfg.eval_k, "method": "encoder"}, f"fewshot-enc:{p}"))
+        # under a fixed name: a user's name is mixed into its episode seeds, and d lies under the model's directory
+        few = {**mparams, "demos": str(d), "k": cfg.eval_k}
+        users.append((FEW_SHOT_TARGET, few, f"fewshot-opt:{p}"))
+        users.append((FEW_SHOT_TARGET, {**few, "method": "encoder"}, f"fewshot-enc:{p}"))
     if stream is not None:
         stream.write(f"in-loop evaluation: {len(users)} users x {len(scenes)} held-out scenes x "
                      f"{cfg.eval_seeds} seeds\n")

@@ -542,3 +542,58 @@ def make_lord_paper(rest: str, params: Mapping[str, Any] | None = None) -> Paper
         raise ConfigError("lord-paper takes a trained person; use lord:demos=PATH for a new one", path=where)
     model, card = load_cached(p.model)
     return PaperUser(model, card, person_code(model, card, rest, where), label=rest)
+
+
+# --------------------------------------------------------------------------- a new person under a fixed name
+
+
+class FewShotConfig(BaseModel):
+    """Parameters of :class:`FewShotLord`."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    model: str = Field(description="LORD model directory")
+    demos: str = Field(description="demonstrations of the new person (directory)")
+    k: int = Field(3, ge=1, description="demonstrations used")
+    method: Literal["optimise", "encoder"] = Field("optimise", description="how the code is found")
+
+
+class FewShotLord:
+    """``lord:demos=PATH`` under a fixed name, so the episode seeds do not depend on where PATH lies.
+
+    The harness mixes a user's *name* into its episode seeds; the evaluations
+    write the K demonstrations under their output directory (the model's, for
+    the card), so naming the user ``lord:demos=OUT/...`` would make the
+    numbers depend on where the model or the report lies.
+    This wrapper builds the same :class:`LordUser` through the registry and
+    forwards to it. ``evaluate-style`` names it
+    ``style_models.fidelity.baselines:FewShotLord``, the model card
+    :data:`FEW_SHOT_TARGET`.
+    """
+
+    Config = FewShotConfig
+
+    def __init__(self, config: FewShotConfig) -> None:
+        from harness.registry import make_user
+
+        self.user = make_user(
+            f"lord:demos={config.demos}", {"model": config.model, "k": config.k, "method": config.method}
+        )
+        self.code = self.user.code
+        self.faults = self.user.faults
+
+    def __repr__(self) -> str:
+        return f"FewShotLord({self.user!r})"
+
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        """Forward."""
+        self.user.reset(scenario, rng)
+        self.faults = self.user.faults
+
+    def act(self, obs: Observation) -> Command:
+        """Forward."""
+        return self.user.act(obs)
+
+
+#: The model card's few-shot users (``style_models.lord.evaluate``).
+FEW_SHOT_TARGET = "style_models.lord.user:FewShotLord"

@@ -741,6 +741,27 @@ def test_evaluate_only_changes_how_the_users_draw_and_nothing_else(trained, demo
     assert json.loads((m / "model.json").read_text())["config"] == got["config"]  # nothing lost
 
 
+def test_the_cards_few_shot_figures_do_not_depend_on_where_the_model_lies(trained, demos_dir, tmp_path):
+    """The card's few-shot users drive from demonstrations written under the model's directory; the same
+    model evaluated in two places gives the same episodes (a user's name is mixed into its episode seeds,
+    so ``lord:demos=<model dir>/few_shot/...`` would not)."""
+    from style_models.demos import Demonstrations
+    from style_models.lord.train import reevaluate
+
+    out, _, _ = trained
+    few = dict(eval_few_shot=["tremor"], eval_seeds=1, eval_scenes=1, eval_k=1)
+    here = _with_card(out, tmp_path / "m", **few)
+    there = _with_card(out, tmp_path / "elsewhere" / "another-name", **few)
+    cards = [reevaluate(demos_dir, m, stream=None) for m in (here, there)]
+    runs = [Demonstrations.load(m / "in_loop") for m in (here, there)]
+    for label in ("fewshot-opt:tremor", "fewshot-enc:tremor", "lord:weaver"):
+        a, b = (r.select(r.label == label) for r in runs)
+        assert len(a) > 0
+        np.testing.assert_array_equal(a.arrays["joystick"], b.arrays["joystick"])
+    il = [c["evaluation"]["in_loop"]["distance"]["fewshot-opt:tremor"] for c in cards]
+    assert il[0] == il[1]
+
+
 def test_how_the_users_draw_leaves_the_trained_weights_bit_for_bit(demos_dir, tmp_path):
     """``joint_hold`` and ``speed_floor`` are not training settings: with the closed-loop rounds drawing per
     axis (the default) the weights are those without them, bit for bit (what lets the shipped card take them
