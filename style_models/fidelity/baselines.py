@@ -53,7 +53,7 @@ from style_models.lord import head
 from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
-from style_models.lord.user import FewShotConfig, FewShotLord, _History, first_k, speed_floor  # noqa: F401 (FEW_SHOT_TARGET)
+from style_models.lord.user import FewShotConfig, FewShotLord, _History, first_k, speed_floor  # noqa: F401
 
 SCHEMA = "sctest.fidelity-baseline/1"
 WEIGHTS, CARD = "model.pt", "model.json"
