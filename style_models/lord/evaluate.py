@@ -322,7 +322,8 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
         sub = demos.select((demos.label == p) & (demos.split == "train"))
         d = out / "few_shot" / p
         sub.select(np.arange(len(sub)) < cfg.eval_k).save(d)
-        # under a fixed name: a user's name is mixed into its episode seeds, and d lies under the model's directory
+        # under a fixed name: a user's name is mixed into its episode seeds, and d lies in the model's
+        # directory (named by it, the figures would depend on where the model lies)
         few = {**mparams, "demos": str(d), "k": cfg.eval_k}
         users.append((FEW_SHOT_TARGET, few, f"fewshot-opt:{p}"))
         users.append((FEW_SHOT_TARGET, {**few, "method": "encoder"}, f"fewshot-enc:{p}"))
