@@ -53,7 +53,12 @@ from style_models.lord import head
 from style_models.lord.features import ROW, driver_width
 from style_models.lord.features import driver_features as driver_inputs
 from style_models.lord.features import driver_samples as lord_driver_samples
-from style_models.lord.user import FewShotConfig, FewShotLord, _History, first_k, speed_floor  # noqa: F401
+from style_models.lord.user import (
+    FewShotLord,  # noqa: F401 (FEW_SHOT_TARGET names it here)
+    _History,
+    first_k,
+    speed_floor,
+)
 
 SCHEMA = "sctest.fidelity-baseline/1"
 WEIGHTS, CARD = "model.pt", "model.json"
@@ -601,8 +606,7 @@ class BaselineUser:
         if not np.all(np.isfinite(out)):
             return self._fault(obs, "non-finite network output")
         j = head.sample(out, h.last_joy, self.rng, self.cfg["components"], self.temperature,
-                        self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold,
-                        -1.0 if self.speed_floor is None else self.speed_floor)
+                        self.cfg.get("sigma_min", head.SIGMA_MIN), self.joint_hold, self.speed_floor)
         if not np.all(np.isfinite(j)):
             return self._fault(obs, "non-finite command")
         h.last_joy = j.copy()

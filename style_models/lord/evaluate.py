@@ -36,6 +36,7 @@ import numpy as np
 from style_models.demos import Demonstrations
 from style_models.lord import features as F
 from style_models.lord import head
+from style_models.lord.user import FEW_SHOT_TARGET
 
 SINUSOID_PERSON = "weaver"
 
@@ -313,8 +314,6 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
     if not scenes:
         ev["in_loop"] = "no held-out scenes in the dataset's manifest"
         return ev
-    from style_models.lord.user import FEW_SHOT_TARGET
-
     mparams = {"model": str(out)}
     driven = [p for p in card["persons"] if p not in cfg.population]
     users: list[tuple[str, dict[str, Any], str]] = [(f"lord:{p}", mparams, f"lord:{p}") for p in driven]

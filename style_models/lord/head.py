@@ -101,7 +101,7 @@ def mean(out: np.ndarray, prev: np.ndarray, components: int, sigma_min: float = 
 
 def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, components: int,
            temperature: float = 1.0, sigma_min: float = SIGMA_MIN, joint: bool = False,
-           floor: float = -1.0) -> np.ndarray:
+           floor: float | None = None) -> np.ndarray:
     """One deflection per axis from raw outputs ``out`` (2, 2 + 3M) after ``prev`` (2,).
 
     Four draws from ``rng`` per call (two uniforms, two normals), always the
@@ -124,8 +124,8 @@ def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, componen
     uniform (second axis), so the two components stay independent.
 
     Each deflection is clipped to the stick's [-1, 1], the speed axis to
-    [``floor``, 1] (a user's ``speed_floor``: a person who never backs up
-    has 0).
+    [``floor``, 1] when one is given (a user's ``speed_floor``: a person who
+    never backs up has 0).
     """
     logits, mu, sigma = parts(np.asarray(out, dtype=np.float64), components, sigma_min)
     logits = logits / temperature
@@ -146,6 +146,6 @@ def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, componen
             k = min(int(np.searchsorted(c[a], r[a] * c[a, -1])), c.shape[1] - 1)
         j[a] = prev[a] if k == 0 else 0.0 if k == 1 else mu[a, k - 2] + temperature * sigma[a, k - 2] * z[a]
     np.clip(j, -1.0, 1.0, out=j)
-    if floor > -1.0:
+    if floor is not None:
         j[0] = max(j[0], floor)
     return j

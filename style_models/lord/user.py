@@ -318,8 +318,7 @@ class LordUser:
         if not _finite(out):
             return self._fault(obs, "non-finite network output"), x
         j = head.sample(out, self._hist.last_joy, self.rng, self.cfg.components, self.temperature,
-                        self.cfg.sigma_min, self.joint_hold,
-                        -1.0 if self.speed_floor is None else self.speed_floor)
+                        self.cfg.sigma_min, self.joint_hold, self.speed_floor)
         return self._command(obs, j), x
 
     def _command(self, obs: Observation, j: np.ndarray) -> Command:
@@ -469,12 +468,12 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
 EMBED_FILES = ("lord/nets.py", "lord/head.py", "lord/features.py", "windows.py")
 
 
-def _source_digest(fns: Any, files: tuple[str, ...] = ()) -> str:
+def _source_digest(fns: tuple[Any, ...], files: tuple[str, ...] = ()) -> str:
     import hashlib
     import inspect
 
     h = hashlib.sha256()
-    for fn in fns if isinstance(fns, tuple) else (fns,):
+    for fn in fns:
         h.update(inspect.getsource(fn).encode())
     root = Path(__file__).resolve().parent.parent
     for f in files:
@@ -492,13 +491,19 @@ EMBED_SOURCE = _source_digest(EMBED_FUNCTIONS, EMBED_FILES)
 # --------------------------------------------------------------------------- registry factories
 
 
+def _floor(asked: bool | float, measured: Any) -> float | None:
+    """A user's speed floor: none (False), its person's (True: ``measured()``) or its own (a number)."""
+    if isinstance(asked, bool):
+        return measured() if asked else None
+    return float(asked)
+
+
 def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
     """The registry's factory for ``lord:<person>`` and ``lord:demos=PATH``."""
     where = f"lord:{rest}"
     p = _params(params, where)
     model, card = load_cached(p.model)
     floored = model.cfg.speed_floor if p.speed_floor is None else p.speed_floor
-    given = None if isinstance(floored, bool) else float(floored)  # a floor of the user's own
     if rest.startswith("demos="):
         from style_models.demos import Demonstrations
 
@@ -525,11 +530,10 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
                                           embed_source=EMBED_SOURCE)
             _CODES[key] = codecache.cached_code(
                 disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
-        floor = given if given is not None else speed_floor(first_k(demos, p.k)) if floored else None
+        floor = _floor(floored, lambda: speed_floor(first_k(demos, p.k)))
         return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
                         joint_hold=p.joint_hold, speed_floor=floor)
-    floor = (given if given is not None else card_floor(card, rest, where)
-             if floored and rest in card["persons"] else None)
+    floor = _floor(floored, lambda: card_floor(card, rest, where) if rest in card["persons"] else None)
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
                     joint_hold=p.joint_hold, speed_floor=floor)
 
