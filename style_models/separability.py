@@ -26,6 +26,7 @@ plus the share of exactly repeated commands and of jumps.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -386,6 +387,42 @@ def person_spread(
         "nearest_pair": nearest.split("|"),
         "pairs": pairs,
     }
+
+
+#: Bootstrap resamples behind :func:`nearest_shares`.
+SHARE_DRAWS = 1000
+
+
+def nearest_shares(sample: np.ndarray, references: dict[str, np.ndarray], inv: np.ndarray, *,
+                   seed: int, draws: int = SHARE_DRAWS) -> dict[str, float]:
+    """How sure "the nearest person" is: the share of bootstrap resamples in which each person is nearest.
+
+    ``sample`` (n, F) are a row's episode summaries, ``references`` each
+    person's (m, F), ``inv`` the inverse covariance of the distance (the
+    ``d'`` of :func:`person_spread`). Each draw resamples the episodes of
+    both sides with replacement and takes the person whose mean is nearest
+    the row's mean; with 8 episodes a row, a verdict won by 0.01 ``d'``
+    gets a share near one half, one won by several ``d'`` a share near 1.
+    Draws come from ``np.random.default_rng(seed)``; the shares sum to 1.
+    """
+    names = [n for n, r in references.items() if len(r)]
+    if not len(sample) or not names:
+        return {}
+    rng = np.random.default_rng(seed)
+
+    def means(x: np.ndarray) -> np.ndarray:
+        return x[rng.integers(0, len(x), size=(draws, len(x)))].mean(1)
+
+    s = means(np.asarray(sample, float))
+    d2 = np.stack([np.einsum("df,fg,dg->d", s - c, inv, s - c)
+                   for c in (means(np.asarray(references[n], float)) for n in names)], axis=1)
+    counts = np.bincount(np.argmin(d2, axis=1), minlength=len(names))
+    return {n: float(counts[i] / draws) for i, n in enumerate(names)}
+
+
+def row_seed(name: str) -> int:
+    """A seed of its own for a figure's row (its name's CRC-32): adding a row moves no other row's draws."""
+    return zlib.crc32(name.encode())
 
 
 def separability(

@@ -35,7 +35,11 @@ distance
     diagonal), so that one feature no synthetic person ever shows (a
     reversing share, say) cannot make every distance astronomical. *Diagonal dominance*:
     the row is nearer its own person than every other (``margin`` = nearest
-    other / own, > 1 when dominant).
+    other / own, > 1 when dominant), and how sure that verdict is
+    (``own_share``: the share of 1000 bootstrap resamples of the row's and
+    every person's held-out episodes in which the imitated person is the
+    nearest, ``separability.nearest_shares``; a verdict won by a hair
+    is near one half).
 two_sample
     A classifier two-sample test: a linear classifier (a shrunk linear
     discriminant on the standardised trajectory features) learns to tell the
@@ -66,6 +70,7 @@ import numpy as np
 
 from harness.errors import DataError
 from style_models.demos import Demonstrations
+from style_models.separability import nearest_shares, row_seed
 
 REST_V, REST_W = 0.02, 0.05
 SPECTRUM_NFFT = 1024
@@ -223,6 +228,7 @@ class Reference:
         eps_te, means_te = self._episode_means(te, xte)
         lab_te = synthetic.label[eps_te]
         self.centroids = {p: means_te[lab_te == p].mean(0) for p in self.persons}
+        self.centroid_episodes = {p: means_te[lab_te == p] for p in self.persons}
         self.test_windows = {p: self.standardise(xte[te.y == i]) for i, p in enumerate(self.persons)}
         self.test_window_episode = {p: te.episode[te.y == i] for i, p in enumerate(self.persons)}
         self.spectra: dict[str, np.ndarray] = {}
@@ -341,16 +347,19 @@ def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) ->
         if m.any():
             z = ref.standardise(feats["trajectory"][m])
             eps = w.episode[m]
-            summary = np.stack([z[eps == e].mean(0) for e in np.unique(eps)]).mean(0)
-            d = ref.distances(summary)
+            episodes = np.stack([z[eps == e].mean(0) for e in np.unique(eps)])
+            d = ref.distances(episodes.mean(0))
             others = [v for p, v in d.items() if p != want]
             own = d.get(want, math.nan)
+            share = nearest_shares(episodes, ref.centroid_episodes, ref.inv, seed=row_seed(row))
             r["distance"] = {
                 "to": d,
                 "nearest": min(d, key=d.get),
                 "own": own,
                 "dominant": bool(want in d and own < min(others)) if others else None,
                 "margin": float(min(others) / own) if want in d and others and own > 0 else math.nan,
+                "nearest_share": share,
+                "own_share": share.get(want, math.nan),
             }
             r["two_sample"] = (
                 _two_sample(
@@ -360,7 +369,8 @@ def row_figures(ref: Reference, gen: Demonstrations, rows: Mapping[str, str]) ->
                 else math.nan
             )
         else:
-            r["distance"] = {"to": {}, "nearest": None, "own": math.nan, "dominant": None, "margin": math.nan}
+            r["distance"] = {"to": {}, "nearest": None, "own": math.nan, "dominant": None, "margin": math.nan,
+                             "nearest_share": {}, "own_share": math.nan}
             r["two_sample"] = math.nan
         f, p = turn_rate_spectrum(sub)
         r["spectrum"] = {
@@ -418,6 +428,7 @@ SCALARS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("recall_command_trained", ("classifier_command_trained", "recall"), "higher"),
     ("d_own", ("distance", "own"), "lower"),
     ("dominance_margin", ("distance", "margin"), "higher"),
+    ("own_nearest_share", ("distance", "own_share"), "higher"),
     ("two_sample_acc", ("two_sample",), "closer to 0.5"),
     ("peak_hz", ("spectrum", "peak_hz"), "closer to the imitated person's"),
     ("tremor_band_peak_hz", ("spectrum", "tremor_band_peak_hz"), "closer to the imitated person's"),

@@ -33,6 +33,7 @@ COLUMNS = (
     "recall_trajectory_trained",
     "d_own",
     "dominance_margin",
+    "own_nearest_share",
     "two_sample_acc",
     "peak_hz",
     "tremor_band_peak_hz",
@@ -47,6 +48,7 @@ HEAD = (
     "recall among the trained persons, trajectory",
     "d' own",
     "dominance margin",
+    "own nearest, share of resamples",
     "two-sample acc.",
     "omega peak Hz (imitated)",
     "omega peak 2-5 Hz (imitated)",
@@ -98,7 +100,9 @@ def markdown(fig: dict[str, Any]) -> str:
         "gives the imitated person (ceiling rows: the synthetic persons themselves at other seeds); "
         "`d'` is the distance to the imitated person in within-person standard deviations, ✓ when the "
         "row is nearer its own person than every other for every seed (diagonal dominance), and the "
-        "margin is nearest-other / own (> 1 when dominant); a two-sample accuracy near 0.5 means the "
+        "margin is nearest-other / own (> 1 when dominant); the share of resamples is how often the "
+        "imitated person is the nearest when the row's and the persons' episodes are resampled (1000 "
+        "bootstrap draws: near 0.5, the verdict is the draw's); a two-sample accuracy near 0.5 means the "
         "row cannot be told from the person's own "
         "held-out recordings. Recall among the trained persons: the same classifier with the trained "
         "persons alone as its classes (the unseen persons, three weavers among them, left out). "

@@ -17,7 +17,10 @@ persons' own recordings of the same scenes:
     ceiling) and on the LORD users' windows, per person;
 (b) the distance of each LORD user's per-episode feature mean to each
     synthetic person's, in pooled within-person standard deviations (the
-    ``d'`` of ``separability.person_spread``), with the nearest of each row;
+    ``d'`` of ``separability.person_spread``), with the nearest of each row
+    and how sure that is (``nearest_share``: the share of bootstrap
+    resamples of both sides' episodes in which each person is nearest,
+    ``separability.nearest_shares``; ``own_share`` the imitated person's);
 (c) the turn-rate spectral peak of the sinusoid person, LORD against synthetic;
 (d) reach-and-stop: the share of episodes that come to rest at the goal;
 (f) few-shot: the rows of (a) and (b) for unseen persons.
@@ -178,7 +181,7 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
     (``classifier_trained``, ``classifier_trained_ceiling``), for the users
     that imitate one of them.
     """
-    from style_models.separability import Softmax, window_features
+    from style_models.separability import Softmax, nearest_shares, row_seed, window_features
 
     others = [x for x in synthetic.labels if labels is not None and x not in labels]
     labels = list(labels) if labels is not None else synthetic.labels
@@ -247,7 +250,10 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
                 continue
             c = lmeans[llab == u].mean(0)
             row = {lab: float(np.sqrt((c - cents[lab]) @ inv @ (c - cents[lab]))) for lab in cents}
-            distance[u] = {"to": row, "nearest": min(row, key=row.get), "imitates": target[u]}
+            share = nearest_shares(lmeans[llab == u], {lab: smeans[slab == lab] for lab in cents}, inv,
+                                   seed=row_seed(u))
+            distance[u] = {"to": row, "nearest": min(row, key=row.get), "imitates": target[u],
+                           "nearest_share": share, "own_share": share.get(target[u], math.nan)}
             if ocents:
                 orow = {lab: float(np.sqrt((c - o) @ inv @ (c - o))) for lab, o in ocents.items()}
                 both = {**row, **orow}
@@ -369,13 +375,16 @@ def format_figures(card: dict[str, Any]) -> str:
     il = ev.get("in_loop")
     if isinstance(il, dict):
         anyc = any("nearest_any" in d for d in il["distance"].values())
+        shares = any("own_share" in d for d in il["distance"].values())  # cards since session 18
         ct, cct = il.get("classifier_trained") or {}, il.get("classifier_trained_ceiling") or {}
         lines += ["", f"In the loop: {len(il['scenes'])} held-out scenes x {il['seeds']} seeds.", "",
                   "| LORD user | imitates | classifier recall (ceiling) | classifier majority | nearest synthetic "
-                  "(d') | own (d') | reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |"
+                  "(d') | own (d') |" + (" own nearest, share of resamples |" if shares else "")
+                  + " reach-and-stop (synthetic) | reach-and-stop, obstacle-free scenes |"
                   + (" nearest, population included (d') |" if anyc else "")
                   + (" recall among the trained persons (ceiling) |" if ct else ""),
-                  "|---|---|---|---|---|---|---|---|" + ("---|" if anyc else "") + ("---|" if ct else "")]
+                  "|---|---|---|---|---|---|---|---|" + ("---|" if shares else "") + ("---|" if anyc else "")
+                  + ("---|" if ct else "")]
         for u, c in il["classifier"].items():
             d = il["distance"].get(u, {})
             want = c["imitates"]
@@ -383,7 +392,9 @@ def format_figures(card: dict[str, Any]) -> str:
             ceil = il["classifier_ceiling"].get(want, math.nan)
             line = (f"| {u} | {want} | {c['recall']:.2f} ({ceil:.2f}) | "
                     f"{c['predicted']} | {near} ({d.get('to', {}).get(near, math.nan):.1f}) | "
-                    f"{d.get('to', {}).get(want, math.nan):.1f} | {il['reach_and_stop'][u]:.2f} "
+                    f"{d.get('to', {}).get(want, math.nan):.1f} |"
+                    + (f" {100 * d.get('own_share', math.nan):.0f}% |" if shares else "")
+                    + f" {il['reach_and_stop'][u]:.2f} "
                     f"({il['reach_and_stop_synthetic'].get(want, math.nan):.2f}) | {_free(il, u)} |")
             if anyc:
                 na = d.get("nearest_any")

@@ -228,6 +228,7 @@ def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels
         assert r["classifier_command"]["recall"] >= 0.8, (row, r["classifier_command"])
         assert r["classifier_trajectory_trained"]["recall"] >= 0.8, (row, r["classifier_trajectory_trained"])
         assert r["distance"]["dominant"] is True and r["distance"]["margin"] > 1.5, (row, r["distance"])
+        assert r["distance"]["own_share"] >= 0.9, (row, r["distance"]["nearest_share"])
     # one person's trajectories fed as the other's: every score gets worse
     swapped = FG.row_figures(reference, ceiling, {"synthetic:steady": "weaver", "synthetic:weaver": "steady"})
     for row in rows:
@@ -236,6 +237,7 @@ def test_classifier_and_distance_separate_two_persons_and_fail_on_swapped_labels
         assert b["classifier_command"]["recall"] <= 0.2, (row, b["classifier_command"])
         assert b["classifier_trajectory_trained"]["recall"] <= 0.2, (row, b["classifier_trajectory_trained"])
         assert b["distance"]["dominant"] is False and b["distance"]["own"] > 2 * a["distance"]["own"]
+        assert b["distance"]["own_share"] <= 0.1, (row, b["distance"]["nearest_share"])
         assert b["two_sample"] >= 0.75 and b["two_sample"] > a["two_sample"] + 0.2, (
             row,
             a["two_sample"],
@@ -261,6 +263,24 @@ def test_a_training_workers_progress_is_named_and_thinned(monkeypatch):
         "  [cvae model1] cvae epoch 3/5  nll -1",
         "  [cvae model1] cvae epoch 5/5  nll -1",
     ]
+
+
+def test_the_nearest_share_says_how_sure_the_nearest_person_is():
+    """A row near one person: that person nearly always; a row half way: about half the resamples each."""
+    from style_models.separability import nearest_shares
+
+    rng = np.random.default_rng(0)
+    inv = np.eye(3)
+    refs = {"a": rng.normal(0, 1, (8, 3)), "b": rng.normal(0, 1, (8, 3)) + [6.0, 0, 0]}
+    near_a = rng.normal(0, 1, (8, 3)) + refs["a"].mean(0) + [1.0, 0, 0]
+    s = nearest_shares(near_a, refs, inv, seed=1)
+    assert s["a"] >= 0.95 and sum(s.values()) == pytest.approx(1.0)
+    noise = rng.normal(0, 1, (8, 3))
+    half_way = noise - noise.mean(0) + (refs["a"].mean(0) + refs["b"].mean(0)) / 2  # its mean exactly between
+    s = nearest_shares(half_way, refs, inv, seed=1)
+    assert 0.3 < s["a"] < 0.7 and s["a"] + s["b"] == pytest.approx(1.0), s
+    assert nearest_shares(half_way, refs, inv, seed=1) == s  # seeded
+    assert nearest_shares(near_a[:0], refs, inv, seed=1) == {}  # no episodes: no verdict
 
 
 def test_spread_is_mean_and_std_over_models():

@@ -940,13 +940,14 @@ def test_card_figures_tell_a_faithful_imitator_from_a_swapped_one(demos_dir):
         assert swap["classifier_trained"][u]["recall"] < 0.2, swap["classifier_trained"]
     for p in PERSONS:
         d = same["distance"][f"lord:{p}"]
-        assert d["nearest"] == p, d
+        assert d["nearest"] == p and d["own_share"] >= 0.9, d
         assert same["classifier"][f"lord:{p}"]["recall"] > 0.8, same["classifier"]
         free = same["reach_and_stop_obstacle_free"][f"lord:{p}"]
         assert free["episodes"] == int(np.sum(held.label == p))
         assert free["rate"] == pytest.approx(np.mean(held.end_reason[held.label == p] == "goal"))
     for u in ("lord:steady", "lord:weaver"):
         assert swap["distance"][u]["nearest"] != u.split(":")[1], swap["distance"][u]
+        assert swap["distance"][u]["own_share"] <= 0.1, swap["distance"][u]
         assert swap["classifier"][u]["recall"] < 0.5 * same["classifier"][u]["recall"]
     assert swap["distance"]["lord:tremor"]["nearest"] == "tremor"
 
