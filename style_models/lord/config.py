@@ -46,6 +46,14 @@ class LordConfig(BaseModel):
                              "the synthetic persons' sigmas sit at it, and sampled at every step it is their "
                              "jitter (docs/style-model.md)")
     driver_epochs: int = Field(60, ge=1)
+    hand_rows: int = Field(0, ge=0, description="a second driver trunk, the hand, that sees only the last N "
+                           "history rows' speeds and deflections and the second half of the style code, its "
+                           "outputs added to the first's, which sees the rest with the history's speeds and "
+                           "deflections smoothed (nets.ComposedDriver; 0: one trunk, every shipped recipe so "
+                           "far; docs/style-model.md, \"A path and a hand\")")
+    hand_smoothing: int = Field(5, ge=1, description="with hand_rows: history rows of the causal mean over "
+                                "which the first trunk sees the speeds and deflections")
+    hand_hidden: int = Field(128, ge=8, description="with hand_rows: the hand trunk's width (two layers)")
     joint_hold: bool = Field(False, description="the users' two stick axes hold, let go and move together: "
                              "one uniform decides both axes' release / hold / move class, each axis keeping "
                              "its own probabilities (head.sample; drawn apart, a laggy hand holds one "
@@ -105,6 +113,17 @@ class LordConfig(BaseModel):
         if self.clearance_dropout > 0 and not self.clearance:
             raise ValueError(f"clearance_dropout {self.clearance_dropout} hides an input the driver does not "
                              "have: set clearance: true with it, or clearance_dropout: 0")
+        return self
+
+    @model_validator(mode="after")
+    def _hand_fits(self) -> LordConfig:
+        if self.hand_rows > self.history:
+            raise ValueError(f"hand_rows {self.hand_rows} is more rows than the history has (history "
+                             f"{self.history}): set hand_rows between 1 and {self.history}, or 0 for one "
+                             "trunk")
+        if self.hand_rows and self.style_dim < 2:
+            raise ValueError(f"hand_rows needs a style code of 2 or more to cut in halves (style_dim "
+                             f"{self.style_dim})")
         return self
 
     @property

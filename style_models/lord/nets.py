@@ -6,12 +6,14 @@ standardised per feature; a driver input is (B, width) standardised.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
 from style_models.lord import head as H
 from style_models.lord.config import LordConfig
-from style_models.lord.features import WINDOW_FEATURES, driver_width
+from style_models.lord.features import JOY_COLS, ROW, SPEED_COLS, WINDOW_FEATURES, driver_width
 
 #: What the driver's output takes from the style codes alone, and the weights it runs with
 #: (``Driver.constants``): codes, each layer's ``(scale, beta)``, and the tensors of ``inp``, each layer's
@@ -94,13 +96,16 @@ class Driver(nn.Module):
     Returns (B, 2, 2 + 3 M): the raw outputs of ``style_models.lord.head`` per axis.
     """
 
-    def __init__(self, cfg: LordConfig) -> None:
+    def __init__(self, cfg: LordConfig, width: int | None = None, hidden: int | None = None,
+                 layers: int | None = None) -> None:
+        """``width``, ``hidden``, ``layers``: the input width and size (default: the config's driver)."""
         super().__init__()
-        h = cfg.driver_hidden
-        width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
+        h = cfg.driver_hidden if hidden is None else hidden
+        if width is None:
+            width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
         self.inp = nn.Linear(width + cfg.style_dim, h)
         self.layers = nn.ModuleList(
-            [Modulated(h, h, cfg.style_dim) for _ in range(cfg.driver_layers)]
+            [Modulated(h, h, cfg.style_dim) for _ in range(cfg.driver_layers if layers is None else layers)]
         )
         self.nc = H.width(cfg.components)
         self.head = nn.Linear(h, 2 * self.nc)
@@ -165,6 +170,100 @@ class Driver(nn.Module):
         return self.run(x, self.constants(style))
 
 
+def history_smoothing(cfg: LordConfig) -> torch.Tensor:
+    """(width, width) ``S``: the history's speeds and deflections as causal means (``x @ S.T``).
+
+    Each history row's speeds and deflections are replaced by their mean over
+    that row and the ``cfg.hand_smoothing - 1`` before it; every other column
+    is left as it is.
+
+    What the path trunk of a :class:`ComposedDriver` sees: a tremor's 3-5 Hz (and a single jump) averaged
+    out of the history, so that what the hand does from step to step is left to the hand trunk.
+    """
+    width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
+    s = torch.eye(width)
+    taps = cfg.hand_smoothing
+    for j in range(cfg.history):
+        first = max(0, j - taps + 1)
+        for col in (*SPEED_COLS, *JOY_COLS):
+            i = j * ROW + col
+            s[i, i] = 0.0
+            for r in range(first, j + 1):
+                s[i, r * ROW + col] = 1.0 / (j + 1 - first)
+    return s
+
+
+class ComposedDriver(nn.Module):
+    """A path trunk and a hand trunk whose head outputs add (``cfg.hand_rows`` > 0; docs/style-model.md).
+
+    The style code is cut in two halves: the first conditions the *path*
+    trunk (a :class:`Driver` that sees the whole input, with the history's
+    speeds and deflections smoothed by :func:`history_smoothing`), the second
+    the *hand* trunk (a smaller :class:`Driver` that sees only the last
+    ``hand_rows`` history rows' speeds and deflections, unsmoothed). A person
+    is then a path half and a hand half, and a new person's code may take
+    the one from a weaver and the other from a tremor (``embed_demos`` pulls
+    each half toward the trained halves on its own). Both trunks' input
+    selections and the code masks are folded into their first layer's
+    weight (:meth:`constants`), so a step is two :meth:`Driver.step` calls.
+    """
+
+    def __init__(self, cfg: LordConfig) -> None:
+        super().__init__()
+        width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
+        half = cfg.style_dim // 2
+        self.width, self.style_dim = width, cfg.style_dim
+        self.path = Driver(cfg)
+        self.hand_cols = [(cfg.history - cfg.hand_rows + r) * ROW + c for r in range(cfg.hand_rows)
+                          for c in (*SPEED_COLS, *JOY_COLS)]
+        self.hand = Driver(cfg, width=len(self.hand_cols), hidden=cfg.hand_hidden, layers=2)
+        nn.init.zeros_(self.hand.head.weight)  # the hand adds nothing until it learns to
+        nn.init.zeros_(self.hand.head.bias)
+        mask = torch.zeros(cfg.style_dim)
+        mask[:half] = 1.0
+        self.register_buffer("path_mask", mask)
+        self.register_buffer("hand_mask", 1.0 - mask)
+        self.register_buffer("smooth", history_smoothing(cfg))
+        self.nc = self.path.nc
+
+    def _first(self, w: torch.Tensor, cols: list[int] | None, mask: torch.Tensor) -> torch.Tensor:
+        """A trunk's first weight as one on the whole ``(x, code)``: its columns placed, the mask applied."""
+        n = self.width
+        if cols is None:  # the path: smoothed history, first half of the code
+            return torch.cat([w[:, :n] @ self.smooth, w[:, n:] * mask], dim=1)
+        full = w.new_zeros((w.shape[0], n + self.style_dim))
+        full[:, cols] = w[:, : len(cols)]
+        full[:, n:] = w[:, len(cols):] * mask
+        return full
+
+    def constants(self, style: torch.Tensor, frozen: bool = False) -> Any:
+        """``(style, path constants, hand constants)``, each trunk's first layer folded (see the class)."""
+        out = [style.detach() if frozen else style]
+        trunks = ((self.path, None, self.path_mask), (self.hand, self.hand_cols, self.hand_mask))
+        for trunk, cols, mask in trunks:
+            s, mods, weights = trunk.constants(style * mask, frozen)
+            w0 = self._first(weights[0][0], cols, mask)
+            weights = [(w0.detach() if frozen else w0, weights[0][1]), *weights[1:]]
+            out.append((s, mods, weights))
+        return tuple(out)
+
+    def run(self, x: torch.Tensor, consts: Any) -> torch.Tensor:
+        """(B, width) inputs and :meth:`constants` -> (B, 2, 2 + 3 M): the two trunks' outputs summed."""
+        return self.run_joined(torch.cat([x, consts[0]], dim=-1), consts)
+
+    def run_joined(self, xs: torch.Tensor, consts: Any) -> torch.Tensor:
+        """:meth:`run` of inputs already joined with their codes."""
+        return self.path.run_joined(xs, consts[1]) + self.hand.run_joined(xs, consts[2])
+
+    def step(self, xs: torch.Tensor, consts: Any) -> torch.Tensor:
+        """:meth:`run_joined` for a control step (each trunk's :meth:`Driver.step`)."""
+        return self.path.step(xs, consts[1]).add_(self.hand.step(xs, consts[2]))
+
+    def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
+        """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
+        return self.run(x, self.constants(style))
+
+
 class LordModel(nn.Module):
     """Everything a trained model holds.
 
@@ -182,7 +281,7 @@ class LordModel(nn.Module):
         self.generator = Generator(cfg)
         self.style_encoder = Encoder(cfg, cfg.style_dim)
         self.content_encoder = Encoder(cfg, cfg.content_dim)
-        self.driver = Driver(cfg)
+        self.driver = ComposedDriver(cfg) if cfg.hand_rows else Driver(cfg)
         width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
         self.register_buffer("win_mu", torch.zeros(WINDOW_FEATURES))
         self.register_buffer("win_sd", torch.ones(WINDOW_FEATURES))

@@ -112,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the fraction of the driver's training samples whose clearance is hidden "
                    "(clearance_dropout), so that demonstrations without the field still fit a code "
                    "(default: %(default)s; 0: the field is required everywhere)")
+    p.add_argument("--hand-rows", type=int, default=0, metavar="N",
+                   help="a driver of two trunks, a path and a hand that sees the last N history rows "
+                   "(hand_rows; default 0: one trunk, the shipped model; docs/style-model.md, \"A path and "
+                   "a hand\")")
     args = p.parse_args(argv)
     import torch
 
@@ -133,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     demos = parts[0][0] if len(parts) == 1 else merge(Path(args.training), [d for d, _ in parts])
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
                 "seed": args.seed, "history": args.history, "clearance": not args.no_clearance,
-                "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout}
+                "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout,
+                **({"hand_rows": args.hand_rows} if args.hand_rows else {})}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

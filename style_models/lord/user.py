@@ -395,6 +395,23 @@ def _joystick(v: float, omega: float, prof: Any) -> tuple[float, float]:
 # --------------------------------------------------------------------------- new persons
 
 
+def code_pull(code: Any, styles: Any, scale: float, halves: Any = None) -> Any:
+    """How near a code (style_dim,) lies to the trained codes (P, style_dim): ``logsumexp(-d2)`` (a tensor).
+
+    ``d2`` the squared distance to each trained code over ``scale``. With
+    ``halves`` (a path and a hand: two 0/1 masks) the sum of that over
+    each half on its own, so that one person's path with another's hand is
+    as near as either person (``embed_demos``' pull).
+    """
+    import torch
+
+    if halves is None:
+        d2 = ((code[None] - styles) ** 2).sum(1) / scale
+        return torch.logsumexp(-d2, 0)
+    sq = (code[None] - styles) ** 2
+    return sum(torch.logsumexp(-(sq * m).sum(1) / scale, 0) for m in halves)
+
+
 def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, method: str = "optimise",
                 steps: int = 300, seed: int = 0, prior: float = PRIOR) -> np.ndarray:
     """A style code (style_dim,) for the person of ``demos`` from ``k`` of their demonstrations.
@@ -410,7 +427,10 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     squared distance to each code in units of the codes' spread per
     dimension): it keeps a style the model cannot compose from wandering out
     of the region its driver was trained on, and weighs less the more
-    demonstrations there are (the fit's terms are means over them).
+    demonstrations there are (the fit's terms are means over them). With a
+    path and a hand (``hand_rows``, ``nets.ComposedDriver``) each half of the
+    code is pulled toward the trained codes' halves on its own, so that the
+    path of one person and the hand of another is no farther than either.
     """
     import torch
 
@@ -440,6 +460,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     opt = torch.optim.Adam([{"params": [code], "lr": 0.05}, {"params": [content], "lr": 0.05}])
     styles = model.styles.detach()
     scale = float(styles.std()) ** 2 * styles.shape[1]
+    halves = (model.driver.path_mask, model.driver.hand_mask) if cfg.hand_rows else None
     for p in model.parameters():
         p.requires_grad_(False)
     try:
@@ -451,8 +472,7 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
             nll = head.nll(out, tt[j], pt[j], cfg.components, cfg.sigma_min).mean()
             loss = rec + nll + cfg.content_l2 * (content[i] ** 2).sum(1).mean()
             if pull:
-                d2 = ((code[None] - styles) ** 2).sum(1) / scale
-                loss = loss - pull * torch.logsumexp(-d2, 0)
+                loss = loss - pull * code_pull(code, styles, scale, halves)
             opt.zero_grad()
             loss.backward()
             opt.step()

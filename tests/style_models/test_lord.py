@@ -1157,3 +1157,89 @@ def test_the_code_encoder_predicts_the_codes_the_driver_moved(demos_dir, tmp_pat
         ww = wk.windows(cfg.window, cfg.stride, form="canonical", pad=cfg.window - 1)
         xk = model.masked(model.norm_window(torch.from_numpy(F.style_windows(ww, np.arange(len(ww))))))
         assert np.allclose(c, model.code_encoder(xk).mean(0).numpy(), atol=1e-6)
+
+
+# ---- a path and a hand (hand_rows > 0: nets.ComposedDriver)
+
+
+def test_a_path_and_a_hand_each_see_their_own_inputs_and_their_half_of_the_code():
+    from style_models.lord.nets import LordModel
+
+    torch.manual_seed(0)
+    cfg = LordConfig.tiny(hand_rows=3, hand_smoothing=2)
+    d = LordModel(cfg, 3).driver
+    with torch.no_grad():
+        torch.nn.init.normal_(d.hand.head.weight, std=0.1)  # a hand that has learnt something
+    width, rows = F.driver_width(cfg.history), cfg.history
+    x, s = torch.randn(6, width), torch.randn(6, cfg.style_dim)
+    half = cfg.style_dim // 2
+    # the hand: the last three rows' speeds and deflections
+    assert d.hand_cols == [r * F.ROW + c for r in range(rows - 3, rows) for c in (4, 5, 6, 7)]
+    with torch.no_grad():
+        # the output is the two trunks' sum, each on what it is meant to see (its first layer folded)
+        path = d.path(x @ d.smooth.T, s * torch.cat([torch.ones(half), torch.zeros(half)]))
+        hand = d.hand(x[:, d.hand_cols], s * torch.cat([torch.zeros(half), torch.ones(half)]))
+        torch.testing.assert_close(d(x, s), path + hand)
+        # so the code's first half moves the path alone, its second half the hand alone
+        s2 = s.clone()
+        s2[:, half:] += 1.0
+        torch.testing.assert_close(d.path(x @ d.smooth.T, s2 * d.path_mask), path)
+        assert not torch.allclose(d(x, s2), d(x, s))
+    # the path sees the history's speeds and deflections as a causal mean of two rows: an alternation is gone
+    alt = torch.zeros(1, width)
+    for r in range(rows):
+        alt[0, r * F.ROW + 6] = (-1.0) ** r  # the deflection jx, +1 -1 +1 ...
+        alt[0, r * F.ROW + 0] = float(r)  # a pose column, left alone
+    sm = alt @ d.smooth.T
+    assert torch.all(sm[0, [r * F.ROW + 6 for r in range(1, rows)]].abs() < 1e-7)
+    assert torch.equal(sm[0, [r * F.ROW for r in range(rows)]], alt[0, [r * F.ROW for r in range(rows)]])
+    with pytest.raises(ValueError, match="hand_rows 11 is more rows than the history"):
+        LordConfig.tiny(hand_rows=11)
+
+
+@pytest.fixture(scope="module")
+def trained_hand(demos_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("lord-hand")
+    card = train(demos_dir, out, LordConfig.tiny(hand_rows=4, hand_smoothing=3), stream=None)
+    return out, load_model(out)[0], card
+
+
+def test_a_path_and_a_hand_drive_steps_with_the_networks_own_bits_and_in_limits(trained_hand, tmp_path):
+    from style_models.lord.checkpoint import save_model
+
+    out, model, card = trained_hand
+    assert type(model.driver).__name__ == "ComposedDriver"
+    user = LordUser(model, card, person_code(model, card, "tremor", "test"))
+    user.reset(K.scenario(), np.random.default_rng(0))
+    for k in range(30):
+        x = user.features(K.observation((1.0 + 0.05 * k, 4.0, 0.02 * k), PATH, step=k, velocity=(0.4, 0.1)))
+        with torch.no_grad():
+            batch = model.drive(model.norm_driver(torch.from_numpy(x)), user._style).double().numpy()
+        assert np.array_equal(user.outputs(x), batch), k
+    # a checkpoint round trip drives the same commands; every command within the chair's limits
+    save_model(model, {k: v for k, v in card.items() if k != "schema"}, tmp_path)
+    m2, c2 = load_model(tmp_path)
+    prof = K.ChairProfile()
+    for name in PERSONS:
+        r1 = rollout(LordUser(model, card, person_code(model, card, name, "t")), seed=3, seconds=8)
+        r2 = rollout(LordUser(m2, c2, person_code(m2, c2, name, "t")), seed=3, seconds=8)
+        np.testing.assert_array_equal(r1["cmd"], r2["cmd"])
+        v, w = r1["cmd"][:, 0], r1["cmd"][:, 1]
+        assert np.all((v >= prof.v_min) & (v <= prof.v_max)) and np.all(np.abs(w) <= prof.omega_max)
+
+
+def test_a_new_codes_pull_takes_the_path_and_the_hand_from_whichever_persons_are_nearest():
+    from style_models.lord.user import code_pull
+
+    styles = torch.zeros(2, 8)  # two trained persons: each half (dimensions 0-3, 4-7) +1.5 or -1.5 apart
+    styles[0, [0, 4]] = 1.5
+    styles[1, [0, 4]] = -1.5
+    scale = float(styles.std()) ** 2 * styles.shape[1]
+    path = torch.cat([torch.ones(4), torch.zeros(4)])
+    chimera = torch.tensor([1.5, 0, 0, 0, -1.5, 0, 0, 0])  # the first person's path, the second's hand
+    # with two halves the chimera is exactly as near the trained persons as a trained code is
+    own, mixed = (float(code_pull(c, styles, scale, (path, 1.0 - path))) for c in (styles[0], chimera))
+    assert abs(mixed - own) < 1e-6, (own, mixed)
+    # with one code (every shipped model) it is far from both
+    own, mixed = (float(code_pull(c, styles, scale, None)) for c in (styles[0], chimera))
+    assert mixed < own - 1.0, (own, mixed)
