@@ -175,10 +175,9 @@ def history_smoothing(cfg: LordConfig) -> torch.Tensor:
 
     Each history row's speeds and deflections are replaced by their mean over
     that row and the ``cfg.hand_smoothing - 1`` before it; every other column
-    is left as it is.
-
-    What the path trunk of a :class:`ComposedDriver` sees: a tremor's 3-5 Hz (and a single jump) averaged
-    out of the history, so that what the hand does from step to step is left to the hand trunk.
+    is left as it is. It is what the path trunk of a :class:`ComposedDriver`
+    sees: a tremor's 3-5 Hz (and a single jump) averaged out of the history,
+    so that what the hand does from step to step is left to the hand trunk.
     """
     width = driver_width(cfg.history, cfg.clearance, cfg.clearance_optional)
     s = torch.eye(width)
