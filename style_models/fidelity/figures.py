@@ -227,8 +227,8 @@ class Reference:
         xte = _features(te, "trajectory")
         eps_te, means_te = self._episode_means(te, xte)
         lab_te = synthetic.label[eps_te]
-        self.centroids = {p: means_te[lab_te == p].mean(0) for p in self.persons}
         self.centroid_episodes = {p: means_te[lab_te == p] for p in self.persons}
+        self.centroids = {p: e.mean(0) for p, e in self.centroid_episodes.items()}
         self.test_windows = {p: self.standardise(xte[te.y == i]) for i, p in enumerate(self.persons)}
         self.test_window_episode = {p: te.episode[te.y == i] for i, p in enumerate(self.persons)}
         self.spectra: dict[str, np.ndarray] = {}

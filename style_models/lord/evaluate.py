@@ -230,8 +230,9 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
     mu, sd = xtr.mean(0), xtr.std(0) + 1e-9
     seps, smeans = _episode_means(te, (xte - mu) / sd)
     slab = synthetic.label[seps]
-    cents = {lab: smeans[slab == lab].mean(0) for lab in labels if np.any(slab == lab)}
-    resid = np.concatenate([smeans[slab == lab] - cents[lab] for lab in cents])
+    held = {lab: smeans[slab == lab] for lab in labels if np.any(slab == lab)}  # each person's episodes
+    cents = {lab: e.mean(0) for lab, e in held.items()}
+    resid = np.concatenate([e - cents[lab] for lab, e in held.items()])
     cov = resid.T @ resid / max(1, len(resid) - len(cents))
     cov = 0.8 * cov + 0.2 * np.diag(np.diag(cov)) + 1e-6 * np.eye(len(cov))
     inv = np.linalg.inv(cov)
@@ -250,8 +251,7 @@ def compare(synthetic: Demonstrations, lord: Demonstrations, length: int = 64,
                 continue
             c = lmeans[llab == u].mean(0)
             row = {lab: float(np.sqrt((c - cents[lab]) @ inv @ (c - cents[lab]))) for lab in cents}
-            share = nearest_shares(lmeans[llab == u], {lab: smeans[slab == lab] for lab in cents}, inv,
-                                   seed=row_seed(u))
+            share = nearest_shares(lmeans[llab == u], held, inv, seed=row_seed(u))
             distance[u] = {"to": row, "nearest": min(row, key=row.get), "imitates": target[u],
                            "nearest_share": share, "own_share": share.get(target[u], math.nan)}
             if ocents:

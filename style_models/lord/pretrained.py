@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
                 "seed": args.seed, "history": args.history, "clearance": not args.no_clearance,
                 "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout,
-                **({"hand_rows": args.hand_rows} if args.hand_rows else {})}
+                "hand_rows": args.hand_rows}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

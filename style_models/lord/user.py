@@ -405,11 +405,9 @@ def code_pull(code: Any, styles: Any, scale: float, halves: Any = None) -> Any:
     """
     import torch
 
-    if halves is None:
-        d2 = ((code[None] - styles) ** 2).sum(1) / scale
-        return torch.logsumexp(-d2, 0)
     sq = (code[None] - styles) ** 2
-    return sum(torch.logsumexp(-(sq * m).sum(1) / scale, 0) for m in halves)
+    parts = (sq,) if halves is None else tuple(sq * m for m in halves)
+    return sum(torch.logsumexp(-p.sum(1) / scale, 0) for p in parts)
 
 
 def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, method: str = "optimise",

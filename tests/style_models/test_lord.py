@@ -1184,6 +1184,7 @@ def test_a_path_and_a_hand_each_see_their_own_inputs_and_their_half_of_the_code(
         s2 = s.clone()
         s2[:, half:] += 1.0
         torch.testing.assert_close(d.path(x @ d.smooth.T, s2 * d.path_mask), path)
+        torch.testing.assert_close(d(x, s2) - d(x, s), d.hand(x[:, d.hand_cols], s2 * d.hand_mask) - hand)
         assert not torch.allclose(d(x, s2), d(x, s))
     # the path sees the history's speeds and deflections as a causal mean of two rows: an alternation is gone
     alt = torch.zeros(1, width)
