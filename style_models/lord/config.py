@@ -54,6 +54,13 @@ class LordConfig(BaseModel):
     hand_smoothing: int = Field(5, ge=1, description="with hand_rows: history rows of the causal mean over "
                                 "which the first trunk sees the speeds and deflections")
     hand_hidden: int = Field(128, ge=8, description="with hand_rows: the hand trunk's width (two layers)")
+    hand_dropout: float = Field(0.0, ge=0, lt=1, description="with hand_rows: the fraction of the driver's "
+                                "training samples whose hand output is left out, so that the path alone has "
+                                "to drive each person and the hand learns what the path cannot (0: always "
+                                "on; docs/style-model.md, \"A hand that adds\")")
+    hand_noise: float = Field(0.0, ge=0, description="with hand_rows: std of extra noise on the hand's own "
+                              "view of its rows' speeds and deflections in training (the path sees them "
+                              "without it), so that the hand cannot just copy the last command (0: none)")
     joint_hold: bool = Field(False, description="the users' two stick axes hold, let go and move together: "
                              "one uniform decides both axes' release / hold / move class, each axis keeping "
                              "its own probabilities (head.sample; drawn apart, a laggy hand holds one "
@@ -121,6 +128,10 @@ class LordConfig(BaseModel):
             raise ValueError(f"hand_rows {self.hand_rows} is more rows than the history has (history "
                              f"{self.history}): set hand_rows between 1 and {self.history}, or 0 for one "
                              "trunk")
+        for name in ("hand_dropout", "hand_noise"):
+            if getattr(self, name) and not self.hand_rows:
+                raise ValueError(f"{name} {getattr(self, name)} acts on the hand trunk, which a driver with "
+                                 f"hand_rows 0 does not have: set hand_rows (e.g. 10) with it, or {name}: 0")
         if self.hand_rows and self.style_dim < 2:
             raise ValueError(f"hand_rows needs a style code of 2 or more to cut in halves (style_dim "
                              f"{self.style_dim})")

@@ -258,9 +258,21 @@ class ComposedDriver(nn.Module):
         """:meth:`run_joined` for a control step (each trunk's :meth:`Driver.step`)."""
         return self.path.step(xs, consts[1]).add_(self.hand.step(xs, consts[2]))
 
-    def forward(self, x: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M)."""
-        return self.run(x, self.constants(style))
+    def forward(self, x: torch.Tensor, style: torch.Tensor, hand_x: torch.Tensor | None = None,
+                hand_keep: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, width) and (B, style_dim) -> (B, 2, 2 + 3 M).
+
+        Training only: ``hand_x`` (B, width), the input the hand sees instead
+        of ``x`` (``hand_noise``); ``hand_keep`` (B,), a 0/1 weight of each
+        sample's hand output (``hand_dropout``).
+        """
+        consts = self.constants(style)
+        if hand_x is None and hand_keep is None:
+            return self.run(x, consts)
+        path = self.path.run_joined(torch.cat([x, consts[0]], dim=-1), consts[1])
+        hx = x if hand_x is None else hand_x
+        hand = self.hand.run_joined(torch.cat([hx, consts[0]], dim=-1), consts[2])
+        return path + (hand if hand_keep is None else hand * hand_keep[:, None, None])
 
 
 class LordModel(nn.Module):
@@ -312,9 +324,12 @@ class LordModel(nn.Module):
         enc = self.code_encoder if hasattr(self, "code_encoder") else self.style_encoder
         return enc(masked)
 
-    def drive(self, xn: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread."""
-        return self.driver(xn, style / self.style_sd)
+    def drive(self, xn: torch.Tensor, style: torch.Tensor, **hand: Any) -> torch.Tensor:
+        """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread.
+
+        ``hand``: a path and a hand's training options (``ComposedDriver.forward``).
+        """
+        return self.driver(xn, style / self.style_sd, **hand)
 
     def drive_constants(self, style: torch.Tensor, frozen: bool = False) -> Consts:
         """``Driver.constants`` of codes (B or 1, style_dim) for ``driver.run``: the bits of :meth:`drive`."""

@@ -116,6 +116,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="a driver of two trunks, a path and a hand that sees the last N history rows "
                    "(hand_rows; default 0: one trunk, the shipped model; docs/style-model.md, \"A path and "
                    "a hand\")")
+    p.add_argument("--hand-dropout", type=float, default=0.0, metavar="P",
+                   help="with --hand-rows: the fraction of training samples whose hand output is left out "
+                   "(hand_dropout; default 0)")
+    p.add_argument("--hand-noise", type=float, default=0.0, metavar="SD",
+                   help="with --hand-rows: extra noise on the hand's own view of its rows in training "
+                   "(hand_noise; default 0)")
     args = p.parse_args(argv)
     import torch
 
@@ -138,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
                 "seed": args.seed, "history": args.history, "clearance": not args.no_clearance,
                 "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout,
-                "hand_rows": args.hand_rows}
+                "hand_rows": args.hand_rows, "hand_dropout": args.hand_dropout, "hand_noise": args.hand_noise}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

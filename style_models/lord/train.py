@@ -538,6 +538,7 @@ class Trainer:
         cols = np.array([j * ROW + k for j in range(H) for k in (*POSE_COLS, *SPEED_COLS)])
         cols_t = torch.from_numpy(cols)
         jcols = torch.from_numpy(np.array([j * ROW + k for j in range(H) for k in JOY_COLS]))
+        hcols = torch.tensor(m.driver.hand_cols) if c.hand_rows else None
         styles = m.styles if c.driver_code_lr > 0 else m.styles.detach()
         spread = float(styles.detach().std()) if len(styles) > 1 else 1.0
         m.style_sd.fill_(max(spread, 1e-6))
@@ -550,7 +551,14 @@ class Trainer:
                 hide_clearance(x, c.clearance_dropout, self.gen)
             s = styles[d.xy[idx]]
             s = s + c.code_noise * spread * torch.randn(s.shape, generator=self.gen)
-            out = m.drive(m.norm_driver(x), s)
+            hand = {}
+            if c.hand_noise:  # the hand's own view of its rows, noised apart from the path's
+                xh = x.clone()
+                xh[:, hcols] += c.hand_noise * torch.randn((len(idx), len(hcols)), generator=self.gen)
+                hand["hand_x"] = m.norm_driver(xh)
+            if c.hand_dropout:
+                hand["hand_keep"] = (torch.rand(len(idx), generator=self.gen) >= c.hand_dropout).float()
+            out = m.drive(m.norm_driver(x), s, **hand)
             nll = head_nll(out, d.target[idx], d.prev[idx], c.components, c.sigma_min)
             if weights is None:
                 loss = nll.mean()

@@ -1198,6 +1198,42 @@ def test_a_path_and_a_hand_each_see_their_own_inputs_and_their_half_of_the_code(
         LordConfig.tiny(hand_rows=11)
 
 
+def test_a_hand_left_out_or_shown_a_noised_input_changes_the_hand_alone(demos_dir, tmp_path):
+    from style_models.lord.nets import LordModel
+
+    torch.manual_seed(0)
+    cfg = LordConfig.tiny(hand_rows=3, hand_smoothing=2)
+    d = LordModel(cfg, 3).driver
+    with torch.no_grad():
+        torch.nn.init.normal_(d.hand.head.weight, std=0.1)
+        x, s = torch.randn(6, F.driver_width(cfg.history)), torch.randn(6, cfg.style_dim)
+        path = d.path(x @ d.smooth.T, s * d.path_mask)
+        hand = d.hand(x[:, d.hand_cols], s * d.hand_mask)
+        keep = torch.tensor([1.0, 0.0, 1.0, 0.0, 0.0, 1.0])
+        # a sample whose hand is left out is the path's output alone, the others the sum
+        torch.testing.assert_close(d(x, s, hand_keep=keep), path + hand * keep[:, None, None])
+        assert not torch.allclose(d(x, s, hand_keep=keep)[1], d(x, s)[1])
+        # the hand's own input moves the hand alone
+        xh = x + torch.randn(x.shape)
+        torch.testing.assert_close(d(x, s, hand_x=xh), path + d.hand(xh[:, d.hand_cols], s * d.hand_mask))
+    for name in ("hand_dropout", "hand_noise"):
+        with pytest.raises(ValueError, match=f"{name} 0.2 acts on the hand trunk.*set hand_rows"):
+            LordConfig.tiny(**{name: 0.2})
+    # trained with both, a model differs from the one trained without (the options act), and a
+    # step still is the batch path's bits (the options are training-only)
+    base = train(demos_dir, tmp_path / "a", LordConfig.tiny(hand_rows=3, driver_epochs=2), stream=None)
+    card = train(demos_dir, tmp_path / "b", LordConfig.tiny(hand_rows=3, driver_epochs=2, hand_dropout=0.5,
+                                                            hand_noise=0.1), stream=None)
+    assert card["losses"]["driver"] != base["losses"]["driver"]
+    model = load_model(tmp_path / "b")[0]
+    user = LordUser(model, card, person_code(model, card, "tremor", "test"))
+    user.reset(K.scenario(), np.random.default_rng(0))
+    x = user.features(K.observation((1.0, 4.0, 0.0), PATH, step=0, velocity=(0.4, 0.1)))
+    with torch.no_grad():
+        batch = model.drive(model.norm_driver(torch.from_numpy(x)), user._style).double().numpy()
+    assert np.array_equal(user.outputs(x), batch)
+
+
 @pytest.fixture(scope="module")
 def trained_hand(demos_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("lord-hand")
