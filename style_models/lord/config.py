@@ -58,6 +58,10 @@ class LordConfig(BaseModel):
                                 "training samples whose hand output is left out, so that the path alone has "
                                 "to drive each person and the hand learns what the path cannot (0: always "
                                 "on; docs/style-model.md, \"A hand that adds\")")
+    hand_path_target: Literal["raw", "smoothed"] = Field(
+        "raw", description="with hand_dropout: what a sample whose hand is left out is scored against: its "
+        "own deflection (raw) or the causal mean over hand_smoothing rows of the deflections ending with it "
+        "(smoothed), so that the path alone learns each person's path and the hand what moves about it")
     hand_noise: float = Field(0.0, ge=0, description="with hand_rows: std of extra noise on the hand's own "
                               "view of its rows' speeds and deflections in training (the path sees them "
                               "without it), so that the hand cannot just copy the last command (0: none)")
@@ -128,6 +132,10 @@ class LordConfig(BaseModel):
             raise ValueError(f"hand_rows {self.hand_rows} is more rows than the history has (history "
                              f"{self.history}): set hand_rows between 1 and {self.history}, or 0 for one "
                              "trunk")
+        if self.hand_path_target != "raw" and not self.hand_dropout:
+            raise ValueError(f"hand_path_target {self.hand_path_target!r} scores the samples whose hand is left "
+                             "out, and hand_dropout 0 leaves none out: set hand_dropout (e.g. 0.5) with it, or "
+                             "hand_path_target: raw")
         for name in ("hand_dropout", "hand_noise"):
             if getattr(self, name) and not self.hand_rows:
                 raise ValueError(f"{name} {getattr(self, name)} acts on the hand trunk, which a driver with "

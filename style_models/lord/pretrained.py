@@ -119,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hand-dropout", type=float, default=0.0, metavar="P",
                    help="with --hand-rows: the fraction of training samples whose hand output is left out "
                    "(hand_dropout; default 0)")
+    p.add_argument("--hand-path-target", choices=("raw", "smoothed"), default="raw",
+                   help="with --hand-dropout: a sample whose hand is left out is scored against its own "
+                   "deflection (raw, the default) or the mean of the last --hand-smoothing deflections "
+                   "(hand_path_target)")
     p.add_argument("--hand-noise", type=float, default=0.0, metavar="SD",
                    help="with --hand-rows: extra noise on the hand's own view of its rows in training "
                    "(hand_noise; default 0)")
@@ -144,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     settings = {**SETTINGS, "persons": persons, "population": population, "eval_few_shot": unseen,
                 "seed": args.seed, "history": args.history, "clearance": not args.no_clearance,
                 "clearance_dropout": 0.0 if args.no_clearance else args.clearance_dropout,
-                "hand_rows": args.hand_rows, "hand_dropout": args.hand_dropout, "hand_noise": args.hand_noise}
+                "hand_rows": args.hand_rows, "hand_dropout": args.hand_dropout, "hand_noise": args.hand_noise,
+                "hand_path_target": args.hand_path_target}
     card = train(demos, args.out, LordConfig.model_validate(settings), jobs=args.jobs)
     print(f"trained {len(card['persons'])} persons in {card['training_time_s']:.0f} s -> {args.out}", file=sys.stderr)
     return 0

@@ -556,10 +556,15 @@ class Trainer:
                 xh = x.clone()
                 xh[:, hcols] += c.hand_noise * torch.randn((len(idx), len(hcols)), generator=self.gen)
                 hand["hand_x"] = m.norm_driver(xh)
+            target = d.target[idx]
             if c.hand_dropout:
-                hand["hand_keep"] = (torch.rand(len(idx), generator=self.gen) >= c.hand_dropout).float()
+                keep = (torch.rand(len(idx), generator=self.gen) >= c.hand_dropout).float()
+                hand["hand_keep"] = keep
+                if c.hand_path_target == "smoothed":  # the path alone: the mean of the last deflections
+                    target = torch.where(keep[:, None] > 0, target, smoothed_targets(d.x[idx], target, H,
+                                                                                      c.hand_smoothing))
             out = m.drive(m.norm_driver(x), s, **hand)
-            nll = head_nll(out, d.target[idx], d.prev[idx], c.components, c.sigma_min)
+            nll = head_nll(out, target, d.prev[idx], c.components, c.sigma_min)
             if weights is None:
                 loss = nll.mean()
             else:
@@ -570,6 +575,15 @@ class Trainer:
             self.opt.step()
             tot += loss.item() * len(idx)
         return {"nll": tot / len(d.x)}
+
+
+def smoothed_targets(x: Any, target: Any, history: int, rows: int) -> Any:
+    """(B, 2): the mean of each sample's target deflection and its last ``rows`` - 1 history deflections.
+
+    ``x`` (B, width) raw driver inputs (the history's last row is the step before the target).
+    """
+    cols = [(history - r) * ROW + k for r in range(1, rows) for k in JOY_COLS]
+    return (target + x[:, cols].reshape(len(x), -1, 2).sum(1)) / rows
 
 
 class Beside:

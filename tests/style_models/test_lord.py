@@ -1234,6 +1234,25 @@ def test_a_hand_left_out_or_shown_a_noised_input_changes_the_hand_alone(demos_di
     assert np.array_equal(user.outputs(x), batch)
 
 
+def test_a_path_left_alone_is_scored_against_the_mean_of_the_last_deflections(demos_dir, tmp_path):
+    from style_models.lord.train import smoothed_targets
+
+    H = 6
+    x = torch.zeros(2, F.driver_width(H))
+    for r in range(H):  # deflections r and -r on the history's row r (the last row: the step before)
+        x[:, r * F.ROW + 6], x[:, r * F.ROW + 7] = float(r), -float(r)
+    target = torch.tensor([[10.0, 0.0], [0.0, 10.0]])
+    # three rows: the target and the last two history rows (4 and 5)
+    torch.testing.assert_close(smoothed_targets(x, target, H, 3), torch.tensor([[19 / 3, -3.0], [3.0, 1 / 3]]))
+    torch.testing.assert_close(smoothed_targets(x, target, H, 1), target)
+    with pytest.raises(ValueError, match="hand_path_target 'smoothed' .* hand_dropout 0 leaves none out"):
+        LordConfig.tiny(hand_rows=3, hand_path_target="smoothed")
+    cfg = {"hand_rows": 3, "driver_epochs": 2, "hand_dropout": 0.5}
+    raw = train(demos_dir, tmp_path / "a", LordConfig.tiny(**cfg), stream=None)
+    smooth = train(demos_dir, tmp_path / "b", LordConfig.tiny(**cfg, hand_path_target="smoothed"), stream=None)
+    assert smooth["losses"]["driver"] != raw["losses"]["driver"]
+
+
 @pytest.fixture(scope="module")
 def trained_hand(demos_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("lord-hand")
