@@ -133,9 +133,9 @@ class LordConfig(BaseModel):
                              f"{self.history}): set hand_rows between 1 and {self.history}, or 0 for one "
                              "trunk")
         if self.hand_path_target != "raw" and not self.hand_dropout:
-            raise ValueError(f"hand_path_target {self.hand_path_target!r} scores the samples whose hand is left "
-                             "out, and hand_dropout 0 leaves none out: set hand_dropout (e.g. 0.5) with it, or "
-                             "hand_path_target: raw")
+            raise ValueError(f"hand_path_target {self.hand_path_target!r} scores the samples whose hand is "
+                             "left out, and hand_dropout 0 leaves none out: set hand_dropout (e.g. 0.5) with "
+                             "it, or hand_path_target: raw")
         for name in ("hand_dropout", "hand_noise"):
             if getattr(self, name) and not self.hand_rows:
                 raise ValueError(f"{name} {getattr(self, name)} acts on the hand trunk, which a driver with "

@@ -325,7 +325,7 @@ class LordModel(nn.Module):
         return enc(masked)
 
     def drive(self, xn: torch.Tensor, style: torch.Tensor, **hand: Any) -> torch.Tensor:
-        """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and style codes, codes scaled to unit spread.
+        """Driver outputs (B, 2, 2 + 3 M) for standardised inputs and codes, codes scaled to unit spread.
 
         ``hand``: a path and a hand's training options (``ComposedDriver.forward``).
         """

@@ -1243,13 +1243,15 @@ def test_a_path_left_alone_is_scored_against_the_mean_of_the_last_deflections(de
         x[:, r * F.ROW + 6], x[:, r * F.ROW + 7] = float(r), -float(r)
     target = torch.tensor([[10.0, 0.0], [0.0, 10.0]])
     # three rows: the target and the last two history rows (4 and 5)
-    torch.testing.assert_close(smoothed_targets(x, target, H, 3), torch.tensor([[19 / 3, -3.0], [3.0, 1 / 3]]))
+    expected = torch.tensor([[19 / 3, -3.0], [3.0, 1 / 3]])
+    torch.testing.assert_close(smoothed_targets(x, target, H, 3), expected)
     torch.testing.assert_close(smoothed_targets(x, target, H, 1), target)
     with pytest.raises(ValueError, match="hand_path_target 'smoothed' .* hand_dropout 0 leaves none out"):
         LordConfig.tiny(hand_rows=3, hand_path_target="smoothed")
     cfg = {"hand_rows": 3, "driver_epochs": 2, "hand_dropout": 0.5}
     raw = train(demos_dir, tmp_path / "a", LordConfig.tiny(**cfg), stream=None)
-    smooth = train(demos_dir, tmp_path / "b", LordConfig.tiny(**cfg, hand_path_target="smoothed"), stream=None)
+    smooth = train(demos_dir, tmp_path / "b", LordConfig.tiny(**cfg, hand_path_target="smoothed"),
+                   stream=None)
     assert smooth["losses"]["driver"] != raw["losses"]["driver"]
 
 
