@@ -267,12 +267,14 @@ class ComposedDriver(nn.Module):
         sample's hand output (``hand_dropout``).
         """
         consts = self.constants(style)
+        xs = torch.cat([x, consts[0]], dim=-1)
         if hand_x is None and hand_keep is None:
-            return self.run(x, consts)
-        path = self.path.run_joined(torch.cat([x, consts[0]], dim=-1), consts[1])
-        hx = x if hand_x is None else hand_x
-        hand = self.hand.run_joined(torch.cat([hx, consts[0]], dim=-1), consts[2])
-        return path + (hand if hand_keep is None else hand * hand_keep[:, None, None])
+            return self.run_joined(xs, consts)
+        hs = xs if hand_x is None else torch.cat([hand_x, consts[0]], dim=-1)
+        hand = self.hand.run_joined(hs, consts[2])
+        if hand_keep is not None:
+            hand = hand * hand_keep[:, None, None]
+        return self.path.run_joined(xs, consts[1]) + hand
 
 
 class LordModel(nn.Module):

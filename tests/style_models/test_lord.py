@@ -1198,7 +1198,7 @@ def test_a_path_and_a_hand_each_see_their_own_inputs_and_their_half_of_the_code(
         LordConfig.tiny(hand_rows=11)
 
 
-def test_a_hand_left_out_or_shown_a_noised_input_changes_the_hand_alone(demos_dir, tmp_path):
+def test_a_hand_left_out_or_shown_a_noised_input_changes_the_hand_alone(demos_dir, tmp_path, monkeypatch):
     from style_models.lord.nets import LordModel
 
     torch.manual_seed(0)
@@ -1226,6 +1226,28 @@ def test_a_hand_left_out_or_shown_a_noised_input_changes_the_hand_alone(demos_di
                                                             hand_noise=0.1), stream=None)
     assert card["losses"]["driver"] != base["losses"]["driver"]
     model = load_model(tmp_path / "b")[0]
+    # the training hands both to the driver: about half the samples' hands left out, and a hand view that
+    # differs from the path's on the hand's columns alone
+    from style_models.lord.nets import LordModel as LM
+
+    seen = []
+    drive = LM.drive
+
+    def spy(self, xn, style, **hand):
+        seen.append((xn.detach().clone(), {k: v.detach().clone() for k, v in hand.items()}))
+        return drive(self, xn, style, **hand)
+
+    monkeypatch.setattr(LM, "drive", spy)
+    train(demos_dir, tmp_path / "c", LordConfig.tiny(hand_rows=3, driver_epochs=1, hand_dropout=0.5,
+                                                     hand_noise=0.1, eval_seeds=0), stream=None)
+    calls = [(xn, h) for xn, h in seen if h]
+    assert calls and all(set(h) == {"hand_x", "hand_keep"} for _, h in calls)
+    keep = torch.cat([h["hand_keep"] for _, h in calls])
+    assert set(keep.unique().tolist()) == {0.0, 1.0} and 0.4 < float(keep.mean()) < 0.6
+    other = [i for i in range(model.driver.width) if i not in model.driver.hand_cols]
+    for xn, h in calls:
+        assert torch.equal(h["hand_x"][:, other], xn[:, other])
+        assert not torch.equal(h["hand_x"][:, model.driver.hand_cols], xn[:, model.driver.hand_cols])
     user = LordUser(model, card, person_code(model, card, "tremor", "test"))
     user.reset(K.scenario(), np.random.default_rng(0))
     x = user.features(K.observation((1.0, 4.0, 0.0), PATH, step=0, velocity=(0.4, 0.1)))
