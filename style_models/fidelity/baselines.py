@@ -221,8 +221,10 @@ def train_baseline(
     digest = demos.content_hash()
     cache = cached_dir(kind, cfg, digest, persons)
     found = ready(kind, digest, persons, cfg, out)  # a broken cache entry: trained below, and mended
-    if found == "cache" and stream is not None:
-        stream.write(f"  {kind}: trained before, taken from the cache ({cache})\n")
+    if found in ("cache", "shipped") and stream is not None:
+        src = cache if found == "cache" else shipped_dir(kind, cfg, digest, persons)
+        what = "cache" if found == "cache" else "shipped baselines"
+        stream.write(f"  {kind}: trained before, taken from the {what} ({src})\n")
     if found:
         return out
     out.mkdir(parents=True, exist_ok=True)
@@ -325,9 +327,12 @@ def train_baseline(
 
 
 def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: str | Path) -> str | None:
-    """Where this baseline was found, needing no training: ``"out"``, ``"cache"`` (then copied into ``out``).
+    """Where this baseline was found, needing no training: ``"out"``, ``"cache"`` or ``"shipped"``.
 
-    One found in ``out`` is copied into the cache when missing there (trained before the cache held
+    Looked for in ``out``, then the cache (:func:`cached_dir`), then the
+    baselines shipped beside the default model (:func:`shipped_dir`); one
+    found in the cache or shipped is copied into ``out``, one found in
+    ``out`` into the cache when missing there (trained before the cache held
     baselines: kept for other evaluations too). None: it must be trained.
     """
     out = Path(out)
@@ -340,18 +345,21 @@ def ready(kind: str, digest: str, persons: list[str], cfg: dict[str, Any], out: 
             except OSError:
                 pass
         return "out"
+    src, where = cache, "cache"
     if not in_cache:
-        return None
+        src, where = shipped_dir(kind, cfg, digest, persons), "shipped"
+        if src is None or not _matches(src, kind, cfg, digest, persons):
+            return None
     import torch
 
     try:
-        _copy_model(cache, out)
+        _copy_model(src, out)
         torch.load(out / WEIGHTS, map_location="cpu", weights_only=True)  # its weights read back too
     except Exception:  # unreadable: not ready (trained again, which replaces the entry)
         for name in (WEIGHTS, CARD):
             (out / name).unlink(missing_ok=True)
         return None
-    return "cache"
+    return where
 
 
 def _matches(d: Path, kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> bool:
@@ -366,22 +374,91 @@ def _matches(d: Path, kind: str, cfg: dict[str, Any], digest: str, persons: list
             and old.get("persons") == persons)
 
 
-def cached_dir(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> Path | None:
-    """Where the cache keeps the baseline of these settings: ``$SCTEST_CACHE/baselines/<key>``.
+def baseline_key(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> str:
+    """The name of a baseline's directory in the cache and among the shipped ones.
 
-    The key is a hash of the kind, configuration, dataset hash and persons (what decides its weights, bit
-    for bit). None when ``SCTEST_CACHE=off`` (``style_models.lord.codecache.cache_root``).
+    A hash of the kind, configuration, dataset hash and persons: what decides its weights, bit for bit.
     """
     import hashlib
 
+    text = json.dumps({"schema": SCHEMA, "kind": kind, "config": cfg, "dataset_hash": digest,
+                       "persons": persons}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def cached_dir(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> Path | None:
+    """Where the cache keeps the baseline of these settings: ``$SCTEST_CACHE/baselines/<key>``.
+
+    (:func:`baseline_key`). None when ``SCTEST_CACHE=off``
+    (``style_models.lord.codecache.cache_root``).
+    """
     from style_models.lord.codecache import cache_root
 
     root = cache_root()
     if root is None:
         return None
-    text = json.dumps({"schema": SCHEMA, "kind": kind, "config": cfg, "dataset_hash": digest,
-                       "persons": persons}, sort_keys=True)
-    return root / "baselines" / hashlib.sha256(text.encode()).hexdigest()[:32]
+    return root / "baselines" / baseline_key(kind, cfg, digest, persons)
+
+
+#: The baselines of the shipped model's evaluation (``style_models/pretrained/baselines/<key>``): the
+#: two seeds' BC and CVAE of docs/fidelity.md's command, trained on its data, so that the evaluation
+#: of a model of those settings on that data needs no baseline training (``ship`` below puts them there).
+SHIPPED = Path(__file__).resolve().parents[1] / "pretrained" / "baselines"
+
+
+def shipped_dir(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> Path | None:
+    """Where a shipped baseline of these settings lies (:data:`SHIPPED`); None with ``SCTEST_CACHE=off``.
+
+    ``SCTEST_CACHE=off`` trains every baseline, the shipped ones too (to make them again).
+    """
+    from style_models.lord.codecache import cache_root
+
+    if cache_root() is None:
+        return None
+    return SHIPPED / baseline_key(kind, cfg, digest, persons)
+
+
+def ship(sources: list[str | Path], dest: str | Path | None = None,
+         stream: IO[str] | None = sys.stdout) -> list[Path]:
+    """Copy trained baselines (the directories holding a ``model.json`` below each source) to ``dest/<key>``.
+
+    ``dest`` defaults to :data:`SHIPPED`. Each is read back first
+    (:func:`load_baseline`); the key comes from its own card.
+
+    Raises:
+        DataError: a source with no baseline below it, or one that does not load.
+    """
+    done = []
+    for src in map(Path, sources):
+        cards = sorted(src.rglob(CARD)) if src.is_dir() else []
+        if not cards:
+            raise DataError(f"{src}: no baseline ({CARD} with {WEIGHTS}) in or below it")
+        for c in cards:
+            _, card = load_baseline(c.parent)
+            key = baseline_key(card["kind"], card["config"], card["dataset_hash"], card["persons"])
+            dst = Path(SHIPPED if dest is None else dest) / key
+            _copy_model(c.parent, dst)
+            done.append(dst)
+            if stream is not None:
+                stream.write(f"{c.parent} -> {dst} ({card['kind']}, seed {card['config'].get('seed')})\n")
+    return done
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m style_models.fidelity.baselines RUN/baselines``: ship the baselines of an evaluation."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m style_models.fidelity.baselines", description=main.__doc__)
+    ap.add_argument("sources", nargs="+", help="directories with trained baselines below them "
+                    "(an evaluate-style OUT/baselines)")
+    ap.add_argument("--dest", default=None, help=f"where they go (default: {SHIPPED})")
+    args = ap.parse_args(argv)
+    try:
+        ship(args.sources, args.dest)
+    except DataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _copy_model(src: Path, dst: Path) -> None:
@@ -625,3 +702,7 @@ TARGET = "style_models.fidelity.baselines:BaselineUser"
 #: The name the evaluation gives its few-shot LORD users (kept since session 10: it is mixed into
 #: the episode seeds, so another would move every few-shot figure of ``evaluate-style``).
 FEW_SHOT_TARGET = "style_models.fidelity.baselines:FewShotLord"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -743,11 +743,12 @@ def evaluate(
         todo += [(b, str(demos_path), list(trained_all), baseline_config(c, **extra),
                   str(out / "baselines" / f"model{mi}" / b))
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
-        # those trained before (in this --out or the cache): taken here, not by a worker loading the data
+        # those trained before (in this --out, the cache or the shipped ones): taken here, not by a worker
+        # loading the data
         cached = [t for t in todo if t[0] != "lord" and baseline_ready(t[0], digest, t[2], t[3], t[4])]
         if cached:
             _log(stream, f"{len(cached)} baselines trained before ({', '.join(t[0] for t in cached)}), from "
-                         f"{out / 'baselines'} or the cache")
+                         f"{out / 'baselines'}, the cache or the shipped baselines")
             todo = [t for t in todo if t not in cached]
             pre_ready.update(t[4] for t in cached)
         if todo:

@@ -576,6 +576,42 @@ def test_a_baseline_trained_once_is_taken_from_the_cache_by_another_evaluation(d
     assert cached_dir("bc", cfg, demos.content_hash(), TRAINED) is None and trained("e")[0]
 
 
+def test_a_shipped_baseline_is_taken_when_neither_out_nor_the_cache_has_it(demos_dir, tmp_path, monkeypatch):
+    from style_models.fidelity import baselines as B
+    from style_models.lord.config import LordConfig
+
+    monkeypatch.setenv("SCTEST_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(B, "SHIPPED", tmp_path / "shipped")
+    demos = Demonstrations.load(demos_dir)
+    cfg = B.baseline_config(LordConfig.tiny(driver_epochs=2).model_dump())
+    digest = demos.content_hash()
+
+    def trained(out):
+        log = io.StringIO()
+        B.train_baseline("bc", demos, TRAINED, cfg, tmp_path / out, stream=log)
+        return "bc epoch 1/2" in log.getvalue(), log.getvalue(), (tmp_path / out / "model.pt").read_bytes()
+
+    ran, _, first = trained("a")
+    assert ran
+    (dst,) = B.ship([tmp_path / "a"], stream=None)
+    assert dst == B.shipped_dir("bc", cfg, digest, TRAINED) and dst.parent == tmp_path / "shipped"
+    shutil.rmtree(tmp_path / "cache")  # neither --out nor the cache has it: the shipped one, copied
+    assert B.ready("bc", digest, TRAINED, cfg, tmp_path / "b") == "shipped"
+    assert (tmp_path / "b" / "model.pt").read_bytes() == first
+    ran, log, again = trained("c")
+    assert not ran and again == first and "taken from the shipped baselines" in log
+    assert B.ready("bc", digest, TRAINED, {**cfg, "seed": cfg["seed"] + 1}, tmp_path / "d") is None
+    (dst / "model.pt").write_bytes(b"not torch")  # a broken shipped file: trained, never loaded
+    assert trained("e")[0]
+    monkeypatch.setenv("SCTEST_CACHE", "off")  # off: every baseline trained, the shipped ones too
+    assert B.shipped_dir("bc", cfg, digest, TRAINED) is None
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="empty: no baseline"):
+        B.ship([tmp_path / "empty"], stream=None)
+    assert B.main([str(tmp_path / "a"), "--dest", str(tmp_path / "by-cli")]) == 0
+    assert (tmp_path / "by-cli" / dst.name / "model.pt").read_bytes() == first
+
+
 def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a_class(demos_dir, tmp_path):
     import json
 
