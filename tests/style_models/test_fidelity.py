@@ -612,6 +612,23 @@ def test_a_shipped_baseline_is_taken_when_neither_out_nor_the_cache_has_it(demos
     assert (tmp_path / "by-cli" / dst.name / "model.pt").read_bytes() == first
 
 
+def test_the_shipped_baselines_are_those_of_the_shipped_models_documented_evaluation():
+    """Both training seeds' BC and CVAE of docs/fidelity.md's command lie beside the default model, under the
+    key the evaluation looks for: a change of the model's settings or data without new baselines fails here."""
+    from style_models.fidelity.baselines import _matches, baseline_config, load_baseline, shipped_dir
+    from style_models.lord.user import DEFAULT_MODEL
+
+    card = json.loads((DEFAULT_MODEL / "model.json").read_text())
+    digest = card["dataset"]["content_hash"]
+    for seed in (0, 1):
+        cfg = baseline_config({**card["config"], "seed": seed})
+        for kind in ("bc", "cvae"):
+            d = shipped_dir(kind, cfg, digest, card["persons"])
+            assert d is not None and _matches(d, kind, cfg, digest, card["persons"]), (kind, seed, d)
+            model, bcard = load_baseline(d)
+            assert bcard["config"]["seed"] == seed and sum(p.numel() for p in model.parameters()) > 0
+
+
 def test_a_models_population_is_trained_on_by_the_baselines_but_never_a_row_or_a_class(demos_dir, tmp_path):
     import json
 
