@@ -389,7 +389,7 @@ def baseline_key(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]
 def cached_dir(kind: str, cfg: dict[str, Any], digest: str, persons: list[str]) -> Path | None:
     """Where the cache keeps the baseline of these settings: ``$SCTEST_CACHE/baselines/<key>``.
 
-    (:func:`baseline_key`). None when ``SCTEST_CACHE=off``
+    ``<key>`` is :func:`baseline_key`'s. None when ``SCTEST_CACHE=off``
     (``style_models.lord.codecache.cache_root``).
     """
     from style_models.lord.codecache import cache_root

@@ -745,10 +745,12 @@ def evaluate(
                  for b in sorted(baselines, key=("cvae", "bc").index) for mi, c in enumerate(configs)]
         # those trained before (in this --out, the cache or the shipped ones): taken here, not by a worker
         # loading the data
-        cached = [t for t in todo if t[0] != "lord" and baseline_ready(t[0], digest, t[2], t[3], t[4])]
+        where = {t[4]: baseline_ready(t[0], digest, t[2], t[3], t[4]) for t in todo if t[0] != "lord"}
+        cached = [t for t in todo if where.get(t[4])]
         if cached:
-            _log(stream, f"{len(cached)} baselines trained before ({', '.join(t[0] for t in cached)}), from "
-                         f"{out / 'baselines'}, the cache or the shipped baselines")
+            src = {"out": str(out / "baselines"), "cache": "the cache", "shipped": "the shipped baselines"}
+            _log(stream, f"{len(cached)} baselines trained before: "
+                         f"{', '.join(f'{t[0]} from {src[where[t[4]]]}' for t in cached)}")
             todo = [t for t in todo if t not in cached]
             pre_ready.update(t[4] for t in cached)
         if todo:
