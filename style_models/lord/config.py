@@ -50,14 +50,14 @@ class LordConfig(BaseModel):
                            "history rows' speeds and deflections and the second half of the style code, its "
                            "outputs added to the first's, which sees the rest with the history's speeds and "
                            "deflections smoothed (nets.ComposedDriver; 0: one trunk, every shipped recipe so "
-                           "far; docs/style-model.md, \"A path and a hand\")")
+                           "far; docs/style-model-experiments.md, \"A path and a hand\")")
     hand_smoothing: int = Field(5, ge=1, description="with hand_rows: history rows of the causal mean over "
                                 "which the first trunk sees the speeds and deflections")
     hand_hidden: int = Field(128, ge=8, description="with hand_rows: the hand trunk's width (two layers)")
     hand_dropout: float = Field(0.0, ge=0, lt=1, description="with hand_rows: the fraction of the driver's "
                                 "training samples whose hand output is left out, so that the path alone has "
                                 "to drive each person and the hand learns what the path cannot (0: always "
-                                "on; docs/style-model.md, \"A hand that adds\")")
+                                "on; docs/style-model-experiments.md, \"A hand that adds\")")
     hand_path_target: Literal["raw", "smoothed"] = Field(
         "raw", description="with hand_dropout: what a sample whose hand is left out is scored against: its "
         "own deflection (raw) or the causal mean over hand_smoothing rows of the deflections ending with it "
@@ -82,7 +82,8 @@ class LordConfig(BaseModel):
     rest_pad: float = Field(0.0, ge=0, le=60, description="[s] rest appended to each train demonstration "
                             "that ends at the goal (its last frame repeated, speeds and stick 0): a "
                             "recording keeps 1 s of rest, so a driver never sees a history all at rest "
-                            "and twitches while it waits (docs/style-model.md, \"Staying at rest\")")
+                            "and twitches while it waits (docs/style-model-experiments.md, "
+                            "\"Staying at rest\")")
     history_noise: float = Field(0.02, ge=0, description="std of the noise on history poses [m] / speeds")
     joystick_noise: float = Field(0.0, ge=0, description="std of the noise on the history's deflections "
                                   "(0.05 made every person hold the stick twice as often in the loop: "

@@ -23,7 +23,7 @@ executed. Its answer becomes the driver's target, in the head's terms:
 * otherwise -> its deflection.
 
 Two things keep the answers consistent with what the driver sees (both
-measured on the shipped data, docs/style-model.md "Closed-loop data"):
+measured on the shipped data, docs/style-model-experiments.md, "Closed-loop data and the sigma floor"):
 
 * *the hand is synced*: before each step the demonstrator's smoothed hand
   is put where the LORD user's stick is, less the demonstrator's own last

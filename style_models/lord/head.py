@@ -112,7 +112,7 @@ def sample(out: np.ndarray, prev: np.ndarray, rng: np.random.Generator, componen
     axes' classes go together. Drawn apart (``joint=False``, one uniform per
     axis), a hand that holds the stick 80% of the time holds one axis and
     moves the other in 32% of the steps, which no hand does (the laggy
-    person: 0% in its recordings, the LORD user 28%; docs/style-model.md,
+    person: 0% in its recordings, the LORD user 28%; docs/style-model-experiments.md,
     "Holding the stick, not an axis"). ``joint=True`` draws the release /
     hold / move decision of both axes from one uniform, in that order: both
     let go when it falls under both release probabilities, both hold when it

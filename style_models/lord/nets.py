@@ -193,7 +193,9 @@ def history_smoothing(cfg: LordConfig) -> torch.Tensor:
 
 
 class ComposedDriver(nn.Module):
-    """A path trunk and a hand trunk whose head outputs add (``cfg.hand_rows`` > 0; docs/style-model.md).
+    """A path trunk and a hand trunk whose head outputs add (``cfg.hand_rows`` > 0).
+
+    docs/style-model-experiments.md, "A path and a hand".
 
     The style code is cut in two halves: the first conditions the *path*
     trunk (a :class:`Driver` that sees the whole input, with the history's

@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--training", default="data/lord-training",
                    help="the two merged, what the model trains on (made again when a part changed)")
     p.add_argument("--no-population", action="store_true",
-                   help="train on the persons alone (the recipe before session 5: docs/style-model.md)")
+                   help="train on the persons alone (the recipe before session 5: "
+                   "docs/style-model-experiments.md)")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--persons", default=",".join(PERSONS),
                    help="persons to train on (default: the shipped model's six); the unseen persons "
@@ -114,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                    "(default: %(default)s; 0: the field is required everywhere)")
     p.add_argument("--hand-rows", type=int, default=0, metavar="N",
                    help="a driver of two trunks, a path and a hand that sees the last N history rows "
-                   "(hand_rows; default 0: one trunk, the shipped model; docs/style-model.md, \"A path and "
-                   "a hand\")")
+                   "(hand_rows; default 0: one trunk, the shipped model; "
+                   "docs/style-model-experiments.md, \"A path and a hand\")")
     p.add_argument("--hand-dropout", type=float, default=0.0, metavar="P",
                    help="with --hand-rows: the fraction of training samples whose hand output is left out "
                    "(hand_dropout; default 0)")
