@@ -410,7 +410,8 @@ class Demonstrations:
         path = Path(path)
         file = path / DATASET_FILE if path.is_dir() else path
         if not file.exists():
-            raise DataError(f"{file}: no such dataset file (expected a directory holding {DATASET_FILE})")
+            raise DataError(f"{file}: no such dataset file (expected a dataset directory holding "
+                            f"{DATASET_FILE}, or that file itself)")
         try:
             z = np.load(file, allow_pickle=False)
         except (OSError, ValueError) as e:

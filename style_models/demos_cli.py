@@ -190,6 +190,7 @@ def cmd_import(args: argparse.Namespace) -> int:
         scenario=args.scenario,
         goal=goal,
         split=args.split,
+        held_out=args.held_out or (),
         pose_topic=args.pose_topic,
         plan_topic=args.plan_topic,
         cmd_topic=args.cmd_topic,
@@ -234,6 +235,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     from style_models.importers import write_csv
 
     demos = Demonstrations.load(args.dataset)
+    if not -len(demos) <= args.episode < len(demos):
+        raise ConfigError(f"{args.dataset}: no episode {args.episode}; it holds {len(demos)} "
+                          f"(0..{len(demos) - 1})", path="--episode", value=args.episode,
+                          expected=f"0..{len(demos) - 1}")
     write_csv(demos.episode(args.episode), args.out)
     print(f"written {args.out}")
     return 0
@@ -301,7 +306,9 @@ def add(sub: Any) -> None:
     im.add_argument("--scenario", help="scenario whose map recomputes missing plans (and gives goal, chair)")
     im.add_argument("--goal", help="goal pose x,y,theta")
     im.add_argument("--dt", type=float, help="control period to resample to [s]")
-    im.add_argument("--split", choices=("train", "test"), default="train")
+    im.add_argument("--split", choices=("train", "test"), default="train", help="the split of FILES")
+    im.add_argument("--held-out", nargs="+", metavar="FILE", default=None,
+                    help="more recordings of the same person, into the test split (held out)")
     im.add_argument("--pose-topic", default="/odom")
     im.add_argument("--plan-topic")
     im.add_argument("--cmd-topic")

@@ -443,6 +443,10 @@ def write_csv(ep: Episode, path: str | Path) -> None:
     cols = np.concatenate([*parts, plan.reshape(F, -1), prev.reshape(F, -1)], axis=1)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise DataError(f"{path}: cannot write there ({e.strerror})") from None
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
@@ -661,6 +665,7 @@ def import_files(
     scenario: str | Path | None = None,
     goal: Sequence[float] | None = None,
     split: str = "train",
+    held_out: Sequence[str | Path] = (),
     pose_topic: str = "/odom",
     plan_topic: str | None = None,
     cmd_topic: str | None = None,
@@ -677,9 +682,18 @@ def import_files(
         dt: control period to resample to [s] (default: the scenario's, else 0.1).
         scenario: a scenario file whose map recomputes missing plans and whose
             goal and chair profile are used.
-        goal: the goal pose ``[x, y, theta]`` (default: the scenario's, else
-            the end of the last plan, else the last pose).
-        split: the split every imported episode goes to.
+        goal: the goal pose ``[x, y, theta]`` (default: the end of the last
+            recorded plan, else the scenario's, else the last pose).
+        split: the split every file of ``files`` goes to.
+        held_out: more files of the same person, imported into the ``test``
+            split (held-out recordings, as ``sctest check-person`` compares with).
+
+            With ``scenario``, each episode's scene (its first pose as the
+            start, the goal, the split, on that scenario's map) goes into the
+            manifest's ``scenes_detail``, so that a simulated user can drive
+            where the person drove (``sctest check-person``); the scene id is
+            the file's stem (``run1``, then ``run1~2`` for a second file of
+            that stem).
         pose_topic: for bags, the pose topic (see :func:`read_bag_series`).
         plan_topic: for bags, the global plan topic, or None.
         cmd_topic: for bags, the joystick or command topic, or None.
@@ -689,8 +703,10 @@ def import_files(
     """
     from harness.scenario import load_scenario
 
-    if not files:
+    if not files and not held_out:
         raise DataError("no file to import")
+    if split not in ("train", "test"):
+        raise DataError(f"unknown split {split!r}; expected train or test")
     sc = load_scenario(scenario, check=False) if scenario else None
     prof = sc.chair if sc is not None else ChairProfile()
     dt = float(dt) if dt else (sc.dt if sc is not None else 0.1)
@@ -700,7 +716,8 @@ def import_files(
 
         planner = make_planner(sc, seed=0)
     episodes = []
-    for f in files:
+    scenes: list[dict[str, Any]] = []
+    for f, f_split in [*((f, split) for f in files), *((f, "test") for f in held_out)]:
         f = Path(f)
         kind = fmt if fmt != "auto" else ("csv" if f.suffix.lower() == ".csv" else "bag")
         if kind == "csv":
@@ -725,25 +742,54 @@ def import_files(
                     value=list(goal),
                     expected="[x, y, theta]",
                 )
+        elif s.plans is not None:  # where the recorded plan led: this recording's own goal
+            g = np.array([*s.plans[-1][-1], fr["pose"][-1, 2]])
         elif sc is not None:
             g = sc.goal.as_array()
-        elif s.plans is not None:
-            g = np.array([*s.plans[-1][-1], fr["pose"][-1, 2]])
         else:
             g = fr["pose"][-1].copy()
+        sid, n = f.stem, 1
+        while any(e.scene == sid for e in episodes):
+            n += 1
+            sid = f"{f.stem}~{n}"
+        if sc is not None:
+            scenes.append(_scene_of(scenario, sid, fr["pose"], g, f_split))
         episodes.append(
             Episode(
                 **fr,
                 goal=g,
                 label=label,
-                scene=f.stem,
-                split=split,
+                scene=sid,
+                split=f_split,
                 user="import",
                 seed=0,
                 end_reason="recorded",
                 meta={"source": str(f), "format": kind},
             )
         )
-    return Demonstrations.from_episodes(
-        episodes, dt=dt, info={"generator": "sctest demos import", "source": [str(f) for f in files]}
-    )
+    info: dict[str, Any] = {"generator": "sctest demos import",
+                            "source": [str(f) for f in [*files, *held_out]]}
+    if scenes:
+        info["scenes_detail"] = scenes
+    return Demonstrations.from_episodes(episodes, dt=dt, info=info)
+
+
+def _scene_of(scenario: str | Path, sid: str, pose: np.ndarray, goal: np.ndarray,
+              split: str) -> dict[str, Any]:
+    """The manifest entry of an imported episode's scene: its first pose to its goal on ``scenario``'s map.
+
+    The path length is the recorded one (what the chair drove), which sets
+    the time limit of a simulated drive there (``recording.demo_scenario``).
+    """
+    from style_models.recording import Scene
+
+    length = float(np.sum(np.hypot(*np.diff(pose[:, :2], axis=0).T))) if len(pose) > 1 else math.nan
+    return Scene(
+        id=sid,
+        scenario=str(Path(scenario).resolve()),
+        start=tuple(float(v) for v in pose[0]),
+        goal=tuple(float(v) for v in goal),
+        split=split,
+        kind="recorded",
+        path_length=length,
+    ).to_dict()

@@ -143,3 +143,63 @@ def add(sub: Any) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.set_defaults(func=cmd_evaluate_style)
+
+
+def cmd_check_person(args: argparse.Namespace) -> int:
+    """Run the check of one new person's LORD user and print its verdicts and where its outputs are."""
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from style_models.fidelity.person import check_person
+
+    res = check_person(
+        args.model,
+        args.demos,
+        args.out,
+        label=args.label,
+        ks=_ints(args.k, "--k"),
+        seeds=args.seeds,
+        methods=[m.strip() for m in args.methods.split(",") if m.strip()],
+        compare=[p.strip() for p in args.compare.split(",") if p.strip()] if args.compare else None,
+        window=args.window,
+        jobs=args.jobs,
+        plots=not args.no_plots,
+        stream=sys.stderr,
+    )
+    for row, v in res["verdicts"].items():
+        print(f"{row}: trust {v['trust']} (nearest {v['nearest']}, share of resamples {v['own_share']:.2f}"
+              f"{'; its code lies outside the trained codes' if v['outside_trained_codes'] else ''})")
+    plots = "".join(f", {args.out}/{p}" for p in res.get("plots", []))
+    print(f"{args.out}/person.json, {args.out}/person.md{plots}")
+    return 0
+
+
+def add_check_person(sub: Any) -> None:
+    """Add ``check-person`` to the ``sctest`` subcommands."""
+    p = sub.add_parser(
+        "check-person",
+        help="does a new person's LORD user (lord:demos=DIR) drive like their held-out recordings? "
+        "(docs/fidelity.md)",
+    )
+    p.add_argument("model", metavar="MODEL", help="LORD model directory (e.g. style_models/pretrained)")
+    p.add_argument("--demos", required=True, help="the person's recordings: train ones for the code, "
+                   "held-out "
+                   "ones (split test) to compare with, each on a scene of its manifest (sctest demos import "
+                   "... --held-out FILES --scenario SCENARIO.yaml)")
+    p.add_argument("--out", required=True, help="directory for person.json, person.md and the plots; "
+                   "run again "
+                   "into it after an interruption, it reads what it recorded")
+    p.add_argument("--label", help="the person, when --demos holds several")
+    p.add_argument("--k", default="1,3", help="train recordings the code is found from (default 1,3)")
+    p.add_argument("--seeds", type=int, default=2, help="drives of each held-out scene per row (default 2)")
+    p.add_argument("--methods", default="optimise,encoder", help="how the code is found: optimise, "
+                   "encoder or "
+                   "both (default)")
+    p.add_argument("--compare", help="comma-separated built-in persons to compare with (default: the model's "
+                   "synthetic trained persons)")
+    p.add_argument("--window", type=int, default=64,
+                   help="window length of the figures [frames] (default 64)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes for the recordings (default 1)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.set_defaults(func=cmd_check_person)

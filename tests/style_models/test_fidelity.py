@@ -735,3 +735,134 @@ def _gone(pid: int, timeout: float) -> bool:
         if time.monotonic() > end:
             return False
         time.sleep(0.2)
+
+
+# --------------------------------------------------------------------------- check-person
+
+
+def _patient(demos_dir, tmp_path, train_from: str, held_from: str, label: str = "p", scenario: bool = True):
+    """A new person's dataset as a user makes one: recordings exported to CSV, imported with a scenario.
+
+    Its train recordings are ``train_from``'s, its held-out ones ``held_from``'s (the same person for
+    a true dataset, another person for a swapped one), on the same scenes of ``demos_dir``.
+    """
+    from style_models.importers import import_files, write_csv
+    from style_models.recording import ROOT
+
+    d = Demonstrations.load(demos_dir)
+    where = tmp_path / f"csv-{train_from}-{held_from}"
+    files: dict[str, list] = {"train": [], "test": []}
+    for split, who in (("train", train_from), ("test", held_from)):
+        sub = d.select((d.label == who) & (d.split == split))
+        for e in sub.episodes():
+            f = where / f"{split}-{e.scene.replace('@', '_')}.csv"
+            write_csv(e, f)
+            files[split].append(f)
+    out = tmp_path / f"patient-{train_from}-{held_from}{'' if scenario else '-bare'}"
+    import_files(files["train"], label=label, held_out=files["test"],
+                 scenario=ROOT / "scenarios" / "open_room.yaml" if scenario else None).save(out)
+    return out
+
+
+def test_check_person_compares_a_new_persons_twin_with_their_held_out_recordings(demos_dir, model_dir,
+                                                                                tmp_path, capsys):
+    from style_models.fidelity.person import check_person
+
+    true = _patient(demos_dir, tmp_path, "weaver", "weaver")
+    args = ["check-person", str(model_dir), "--demos", str(true), "--out", str(tmp_path / "a"), "--k", "1,3",
+            "--seeds", "1", "--window", str(WINDOW), "--methods", "optimise", "--jobs", "1"]
+    assert main(args) == 0
+    printed = capsys.readouterr()
+    res = json.loads((tmp_path / "a" / "person.json").read_text())
+    assert res["schema"] == "sctest.person-check/1" and res["compared_with"] == TRAINED
+    assert set(res["rows"]) == {"lord@k1:p", "lord@k3:p"} and set(res["ceiling"]) == {"synthetic:steady",
+                                                                                       "synthetic:weaver"}
+    for row, r in res["rows"].items():
+        assert r["imitates"] == "p" and r["episodes"] == 2  # the two held-out scenes, one seed
+        assert set(r["distance"]["to"]) == {"p", *TRAINED}
+        for v in (r["distance"]["own"], r["distance"]["own_share"], r["two_sample"], r["spectrum"]["peak_hz"],
+                  r["code"]["distance"], r["code"]["spacing_max"]):
+            assert _finite(v), (row, v)
+        assert res["verdicts"][row]["trust"] in ("yes", "borderline", "no")
+        assert _finite(res["verdicts"][row]["vs_ceiling"])
+        assert f"{row}: trust {res['verdicts'][row]['trust']}" in printed.out
+    assert res["recorded"]["episodes"] == 2 and _finite(res["recorded"]["peak_hz"])
+    for f in ("person.md", "trajectories.png", "spectra.png"):
+        assert (tmp_path / "a" / f).stat().st_size > 0
+    assert "| lord@k3:p | **" in (tmp_path / "a" / "person.md").read_text()
+    # a run again into the same --out reads every recording back and gives the same figures
+    err = io.StringIO()
+    again = check_person(model_dir, true, tmp_path / "a", ks=(1, 3), seeds=1, window=WINDOW,
+                         methods=("optimise",), stream=err)
+    assert "(recorded before)" in err.getvalue() and " seed 0: [" in err.getvalue()
+    assert all("recorded before" in line for line in err.getvalue().splitlines() if "in-loop" in line)
+    for r in res["rows"]:
+        paths = (("distance", "own"), ("distance", "own_share"), ("two_sample",), ("spectrum", "peak_hz"))
+        for path in paths:
+            assert FG.scalar(again["rows"][r], path) == FG.scalar(res["rows"][r], path), (r, path)
+    assert again["verdicts"] == res["verdicts"]
+    # the twin is the one lord:demos= makes from the first K train recordings, driven on the held-out scenes
+    from harness.registry import make_user
+
+    for k in (1, 3):
+        shown_dir = tmp_path / "a" / "few_shot" / f"k{k}"
+        code = make_user(f"lord:demos={shown_dir}", {"model": str(model_dir), "k": k}).code
+        rec = res["rows"][f"lord@k{k}:p"]["code"]
+        np.testing.assert_allclose(rec["values"], code, rtol=0, atol=1e-7)
+        assert rec["nearest"] == "weaver"  # K of the weaver's recordings: the code lies by the weaver's
+        shown = Demonstrations.load(tmp_path / "a" / "few_shot" / f"k{k}")
+        assert len(shown) == k and set(shown.split) == {"train"}
+    # the comparison is with the held-out recordings: against another person's, the persons driven again
+    # find the recordings nearest to that other person (the ceiling rows), and the twin is not trusted
+    swapped = _patient(demos_dir, tmp_path, "weaver", "steady")
+    bad = check_person(model_dir, swapped, tmp_path / "b", ks=(1, 3), seeds=1, window=WINDOW,
+                       methods=("optimise",), stream=None, plots=False)
+    to = {s: {row: r["distance"]["to"] for row, r in x["ceiling"].items()}
+          for s, x in (("true", res), ("bad", bad))}
+    assert to["true"]["synthetic:weaver"]["p"] < to["true"]["synthetic:steady"]["p"]
+    assert to["bad"]["synthetic:steady"]["p"] < to["bad"]["synthetic:weaver"]["p"]
+    assert to["bad"]["synthetic:weaver"]["p"] > 3 * to["true"]["synthetic:weaver"]["p"]
+    for row in res["rows"]:
+        assert bad["verdicts"][row]["trust"] == "no" and bad["verdicts"][row]["nearest"] != "p", row
+
+
+def test_the_verdict_trusts_a_twin_only_when_it_is_surely_nearest_its_person():
+    from style_models.fidelity.person import verdict
+
+    def row(to, shares, outside=False):
+        near = min(to, key=to.get)
+        return {"distance": {"to": to, "nearest": near, "own": to["p"], "own_share": shares},
+                "code": {"outside": outside}}
+
+    assert verdict(row({"p": 2.0, "a": 5.0}, 0.97), "p")["trust"] == "yes"
+    assert verdict(row({"p": 2.0, "a": 2.1}, 0.6), "p")["trust"] == "borderline"
+    assert verdict(row({"p": 2.2, "a": 2.1}, 0.55), "p")["trust"] == "borderline"
+    v = verdict(row({"p": 9.0, "a": 2.1}, 0.0, outside=True), "p", ceiling_d=3.0)
+    assert v["trust"] == "no" and v["nearest"] == "a" and v["next"] == "a" and v["outside_trained_codes"]
+    assert v["vs_ceiling"] == pytest.approx(3.0) and math.isnan(verdict(row({"p": 1.0, "a": 2.0}, 1.0), "p")[
+        "vs_ceiling"])
+
+
+def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_dir, model_dir, tmp_path,
+                                                                        capsys):
+    from style_models.fidelity.person import check_person
+
+    kw = dict(ks=(1,), seeds=1, window=WINDOW, stream=None, plots=False)
+    bare = _patient(demos_dir, tmp_path, "weaver", "weaver", scenario=False)
+    with pytest.raises(DataError, match=r"the simulator cannot drive them; import .*--scenario"):
+        check_person(model_dir, bare, tmp_path / "o", **kw)
+    true = _patient(demos_dir, tmp_path, "weaver", "weaver")
+    d = Demonstrations.load(true)
+    only_train = tmp_path / "only_train"
+    d.select(d.split == "train").save(only_train)
+    with pytest.raises(DataError, match="no held-out recordings of 'p'"):
+        check_person(model_dir, only_train, tmp_path / "o", **kw)
+    with pytest.raises(ConfigError, match="has 6 train recording"):
+        check_person(model_dir, true, tmp_path / "o", **{**kw, "ks": (1, 10)})
+    with pytest.raises(ConfigError, match="--compare nobody: not a built-in person"):
+        check_person(model_dir, true, tmp_path / "o", compare=["nobody"], **kw)
+    rc = main(["check-person", str(model_dir), "--demos", str(demos_dir), "--out", str(tmp_path / "o")])
+    assert rc == 2 and "pick one with --label" in capsys.readouterr().err
+    rc = main(["check-person", str(model_dir), "--demos", str(true), "--out", str(tmp_path / "o"),
+               "--label", "q"])
+    assert rc == 2 and "no recordings of 'q'" in capsys.readouterr().err

@@ -327,3 +327,60 @@ def test_a_missing_plan_is_recomputed_on_the_scenarios_map(tmp_path) -> None:
         np.testing.assert_allclose(back.preview[k], planner.preview(*back.pose[k - 1, :2]), atol=1e-12)
     np.testing.assert_allclose(back.goal, sc.goal.as_array())
     assert np.all(back.joystick == 0)
+
+
+def test_with_a_scenario_each_recording_becomes_a_drivable_scene_and_held_out_go_to_test(tmp_path) -> None:
+    from style_models.lord.evaluate import scenes_of
+    from style_models.recording import ROOT
+
+    eps = [sm_data.episode(40, seed=s) for s in (4, 5, 6)]
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    files = [tmp_path / "a" / "run.csv", tmp_path / "b" / "run.csv", tmp_path / "a" / "late.csv"]
+    for e, f in zip(eps, files, strict=True):
+        write_csv(e, f)
+    scenario = ROOT / "scenarios" / "open_room.yaml"
+    d = import_files(files[:2], label="p", scenario=scenario, held_out=files[2:])
+    # one scene per recording, the second file of a stem named apart, the held-out one in the test split
+    assert d.scene.tolist() == ["run", "run~2", "late"] and d.split.tolist() == ["train", "train", "test"]
+    train, test = scenes_of(d, "train"), scenes_of(d, "test")
+    assert [s.id for s in train] == ["run", "run~2"] and [s.id for s in test] == ["late"]
+    for s, e in zip(train + test, eps, strict=True):
+        np.testing.assert_allclose(s.start, e.pose[0], atol=1e-12)
+        assert Path(s.scenario) == scenario.resolve() and s.kind == "recorded"
+        # the goal is where the recorded plan led, not the scenario's own goal
+        np.testing.assert_allclose(s.goal[:2], e.plan[-1][-1], atol=1e-12)
+        assert s.path_length == pytest.approx(float(np.sum(np.hypot(*np.diff(e.pose[:, :2], axis=0).T))))
+    # saved and loaded, the scenes come back (the manifest keeps them)
+    d.save(tmp_path / "ds")
+    assert [s.id for s in scenes_of(Demonstrations.load(tmp_path / "ds"), "test")] == ["late"]
+    # without a scenario there is no map to drive on: no scenes
+    assert "scenes_detail" not in import_files(files[:1], label="p").info
+    with pytest.raises(DataError, match="unknown split"):
+        import_files(files[:1], label="p", split="val")
+
+
+def test_export_writes_into_a_directory_it_makes(tmp_path) -> None:
+    ep = sm_data.episode(20, seed=7)
+    write_csv(ep, tmp_path / "new" / "dir" / "ep.csv")
+    assert (tmp_path / "new" / "dir" / "ep.csv").exists()
+
+
+def test_the_cli_imports_held_out_files_and_export_names_a_bad_episode(tmp_path, capsys) -> None:
+    from harness.cli import main
+    from style_models.recording import ROOT
+
+    for i in range(3):
+        write_csv(sm_data.episode(30, seed=10 + i), tmp_path / f"r{i}.csv")
+    out = tmp_path / "ds"
+    rc = main(["demos", "import", str(tmp_path / "r0.csv"), str(tmp_path / "r1.csv"), "--held-out",
+               str(tmp_path / "r2.csv"), "--label", "p07", "--scenario",
+               str(ROOT / "scenarios" / "open_room.yaml"), "--out", str(out)])
+    assert rc == 0
+    d = Demonstrations.load(out)
+    assert d.split.tolist() == ["train", "train", "test"]
+    assert [s["id"] for s in d.info["scenes_detail"]] == ["r0", "r1", "r2"]
+    capsys.readouterr()
+    rc = main(["demos", "export", str(out), "--episode", "7", "--out", str(tmp_path / "x.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no episode 7; it holds 3 (0..2)" in err and not (tmp_path / "x.csv").exists()
