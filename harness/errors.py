@@ -61,23 +61,52 @@ class InfeasibleScenarioError(ConfigError):
 
 
 class UnknownComponentError(HarnessError, LookupError):
-    """A component name that the registry cannot resolve."""
+    """A component name that the registry cannot resolve.
 
-    def __init__(self, kind: str, name: str, known: list[str], hint: str = "") -> None:
+    Attributes:
+        kind: ``"arbiter"``, ``"user"``, ``"episode function"``, ...
+        name: the name or import string as given.
+        known: the registered names of that kind (empty for kinds without a registry).
+        reason: for an import string, what failed (the module, or the attribute);
+            empty for an unknown short name.
+    """
+
+    def __init__(self, kind: str, name: str, known: list[str], hint: str = "", *, reason: str = "") -> None:
         import difflib
 
         self.kind = kind
         self.name = name
         self.known = sorted(known)
-        close = difflib.get_close_matches(name, self.known, n=3, cutoff=0.5)
-        msg = f"unknown {kind} {name!r}"
-        if close:
-            msg += f"; did you mean {', '.join(repr(c) for c in close)}?"
-        msg += f" Known {kind}s: {', '.join(self.known) or '(none)'}"
-        msg += "; or give an import string 'package.module:Class'."
+        self.reason = reason
+        names = ", ".join(self.known)
+        if reason:
+            parts = [f"cannot load {kind} {name!r}: {reason}"]
+            if names:
+                parts.append(f"known {kind}s: {names}")
+        else:
+            parts = [f"unknown {kind} {name!r}"]
+            close = difflib.get_close_matches(name, self.known, n=3, cutoff=0.5)
+            if close:
+                parts.append(f"did you mean {', '.join(repr(c) for c in close)}?")
+            parts.append(f"known {kind}s: {names or '(none)'}")
+            parts.append("or give an import string 'package.module:Class'")
+        msg = join_clauses(parts)
         if hint:
             msg += f" ({hint})"
         super().__init__(msg)
+
+
+def join_clauses(parts: list[str]) -> str:
+    """``["a", "did you mean 'b'?", "known: c"]`` -> ``"a; did you mean 'b'? Known: c"``."""
+    out = ""
+    for p in parts:
+        if not out:
+            out = p
+        elif out.endswith("?"):
+            out += " " + p[:1].upper() + p[1:]
+        else:
+            out += "; " + p
+    return out
 
 
 class PlanningError(HarnessError):

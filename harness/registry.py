@@ -111,27 +111,48 @@ def specs(kind: Kind) -> list[Spec]:
 
 
 def import_string(target: str, *, kind: str = "component") -> Any:
-    """Resolve ``pkg.module:Attr`` (or ``pkg.module.Attr``)."""
+    """Resolve ``pkg.module:Attr`` (or ``pkg.module.Attr``).
+
+    Raises:
+        UnknownComponentError: saying what failed (not an import string, the
+            module or a module it imports not found, no such attribute), with
+            the registered names of ``kind`` when it has a registry.
+    """
+    names = known(kind) if kind in GROUPS else []  # type: ignore[arg-type]
     if ":" in target:
         mod_name, _, attr = target.partition(":")
     else:
         mod_name, _, attr = target.rpartition(".")
     if not mod_name or not attr:
-        raise UnknownComponentError(kind, target, [], "an import string looks like 'pkg.module:Class'")
+        raise UnknownComponentError(
+            kind, target, names, reason="not an import string (expected 'package.module:Name')"
+        )
     try:
         mod = importlib.import_module(mod_name)
     except ModuleNotFoundError as e:
-        raise UnknownComponentError(
-            kind, target, known(kind) if kind in GROUPS else [], f"cannot import module {e.name!r}"
-        ) from None
+        missing = e.name or "?"
+        if mod_name == missing or mod_name.startswith(missing + "."):
+            why = f"cannot import module {mod_name!r}: no module named {missing!r}"
+        else:
+            why = f"cannot import module {mod_name!r}: it imports {missing!r}, which is not installed"
+        raise UnknownComponentError(kind, target, names, reason=why) from None
     obj: Any = mod
+    where = mod_name
     for part in attr.split("."):
         try:
             obj = getattr(obj, part)
         except AttributeError:
-            raise UnknownComponentError(
-                kind, target, [], f"module {mod_name!r} has no attribute {attr!r}"
-            ) from None
+            import difflib
+
+            public = [n for n in dir(obj) if not n.startswith("_")]
+            close = difflib.get_close_matches(part, public, n=1)
+            why = f"module {mod_name!r} has no attribute {attr!r}"
+            if where != mod_name:
+                why = f"{where!r} has no attribute {part!r} (in {target!r})"
+            if close:
+                why += f"; did you mean {close[0]!r}?"
+            raise UnknownComponentError(kind, target, names, reason=why) from None
+        where = f"{where}.{part}" if where != mod_name else f"{mod_name}:{part}"
     return obj
 
 

@@ -64,6 +64,32 @@ def test_bad_import_string() -> None:
         registry.make_arbiter(f"{__name__}:Nope")
 
 
+def test_import_string_failures_say_what_failed_and_list_the_builtins(tmp_path, monkeypatch) -> None:
+    builtins = ["blend", "cbf_qp", "mpc", "mpc_qp", "passthrough"]
+    with pytest.raises(UnknownComponentError) as e:
+        registry.make_arbiter("my_lab_absent.bad:Nope")
+    msg = str(e.value)
+    assert "no module named 'my_lab_absent'" in msg and "(none)" not in msg
+    assert all(b in e.value.known for b in builtins) and "passthrough" in msg
+    with pytest.raises(UnknownComponentError) as e:
+        registry.make_arbiter(f"{__name__}:ScaledArbitr")
+    msg = str(e.value)
+    assert "has no attribute 'ScaledArbitr'" in msg and "did you mean 'ScaledArbiter'?" in msg
+    assert "(none)" not in msg and "passthrough" in msg
+    (tmp_path / "needs_dep_mod.py").write_text("import no_such_dependency_xyz\nclass A: ...\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(UnknownComponentError, match="it imports 'no_such_dependency_xyz', which is not"):
+        registry.make_arbiter("needs_dep_mod:A")
+    with pytest.raises(UnknownComponentError, match="not an import string"):
+        registry.import_string("myloop", kind="episode function")
+
+
+def test_unknown_name_without_suggestion_is_punctuated() -> None:
+    with pytest.raises(UnknownComponentError) as e:
+        registry.make_arbiter("xyzzy")
+    assert str(e.value).startswith("unknown arbiter 'xyzzy'; known arbiters: blend, ")
+
+
 def test_register_and_prefix_family() -> None:
     def factory(rest: str, params: dict):
         return ("built", rest, params)
