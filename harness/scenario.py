@@ -36,7 +36,7 @@ from pydantic import (
 )
 
 from harness.chair import ChairProfile
-from harness.errors import ConfigError, InfeasibleScenarioError
+from harness.errors import ConfigError, InfeasibleScenarioError, join_clauses
 
 
 class Strict(BaseModel):
@@ -594,9 +594,8 @@ def config_error_from_validation(
 
             fields = sorted(model.model_fields)
             close = difflib.get_close_matches(str(loc[-1]), fields, n=1)
-            if close:
-                msg += f"; did you mean {close[0]!r}?"
-            msg += f" Valid keys here: {', '.join(fields)}"
+            hint = [f"did you mean {close[0]!r}?"] if close else []
+            msg = join_clauses([msg, *hint, f"valid keys here: {', '.join(fields)}"])
         value = loc[-1]
     elif err["type"] == "missing":
         msg = "required field is missing"

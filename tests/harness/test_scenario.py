@@ -73,6 +73,15 @@ def test_top_level_typo_reported_before_missing(tmp_path: Path) -> None:
     assert "bad.yaml:7" in str(e.value)
 
 
+def test_unknown_key_without_suggestion_is_its_own_clause(tmp_path: Path) -> None:
+    text = GOOD.replace("goal:", "map_extra: 1\ngoal:")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(write(tmp_path, text))
+    msg = str(e.value)
+    assert "unknown key 'map_extra'; valid keys here: chair, criteria," in msg, msg
+    assert "did you mean" not in msg
+
+
 def test_negative_radius(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as e:
         load_scenario(write(tmp_path, GOOD.replace("radius: 0.3", "radius: -0.3")))
