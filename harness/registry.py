@@ -168,20 +168,39 @@ def build(factory: Any, params: Mapping[str, Any] | None, *, where: str = "") ->
         try:
             config = config_cls.model_validate(params)
         except ValidationError as e:
-            err = e.errors(include_url=False)[0]
-            loc = ".".join(str(p) for p in err["loc"])
-            fields = ", ".join(sorted(config_cls.model_fields)) or "(none)"
-            value = err.get("input")
-            raise ConfigError(
-                f"{err['msg']} (value {value!r}); valid parameters: {fields}",
-                path=f"{where}.{loc}" if where else loc,
-                value=value,
-            ) from None
+            raise _config_error(e, config_cls, where) from None
         return factory(config)
     try:
         return factory(**params)
     except TypeError as e:
         raise ConfigError(f"bad parameters {params}: {e}", path=where) from None
+
+
+def _config_error(exc: ValidationError, config_cls: type[BaseModel], where: str) -> ConfigError:
+    """The first error of ``exc`` (a misspelt name first) as a ConfigError with the valid names."""
+    import difflib
+
+    from harness.scenario import model_at
+
+    errs = exc.errors(include_url=False)
+    errs.sort(key=lambda e: e["type"] != "extra_forbidden")  # a typo also makes a field "missing"
+    err = errs[0]
+    loc = tuple(err["loc"])
+    path = ".".join(str(p) for p in loc)
+    path = f"{where}.{path}" if where else path
+    if err["type"] == "extra_forbidden":
+        model = model_at(config_cls, loc[:-1]) or config_cls
+        fields = sorted(model.model_fields)
+        name = str(loc[-1])
+        close = difflib.get_close_matches(name, fields, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        of = f" of {'.'.join(str(p) for p in loc[:-1])}" if loc[:-1] else ""
+        msg = f"unknown parameter {name!r}{hint}; valid parameters{of}: {', '.join(fields) or '(none)'}"
+        return ConfigError(msg, path=path, value=name)
+    fields = ", ".join(sorted(config_cls.model_fields)) or "(none)"
+    value = err.get("input")
+    msg = err["msg"].removeprefix("Value error, ")
+    return ConfigError(f"{msg} (value {value!r}); valid parameters: {fields}", path=path, value=value)
 
 
 def make(kind: Kind, name: str, params: Mapping[str, Any] | None = None, *, where: str = "") -> Any:

@@ -588,7 +588,7 @@ def config_error_from_validation(
     if err["type"] == "extra_forbidden":
         parent_ok, parent = _lookup(data, loc[:-1])
         msg = f"unknown key {loc[-1]!r}"
-        model = _model_at(model or Scenario, loc[:-1], data)
+        model = model_at(model or Scenario, loc[:-1])
         if model is not None:
             import difflib
 
@@ -605,8 +605,12 @@ def config_error_from_validation(
     return ConfigError(msg + more, file=file, line=line, path=_fmt_path(loc), value=value)
 
 
-def _model_at(model: type[BaseModel], loc: Sequence[Any], data: Any) -> type[BaseModel] | None:
-    """The pydantic model class that validates the node at ``loc`` (best effort)."""
+def model_at(model: type[BaseModel], loc: Sequence[Any]) -> type[BaseModel] | None:
+    """The pydantic model class that validates the node at ``loc`` in ``model`` (best effort).
+
+    ``loc`` is a pydantic error location such as ``("map", "cylinders", 0)``;
+    ``None`` when the node is not validated by a model.
+    """
     import typing
 
     cur: Any = model

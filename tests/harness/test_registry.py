@@ -55,6 +55,15 @@ def test_unknown_parameter_is_rejected_with_valid_names() -> None:
     with pytest.raises(ConfigError) as e:
         registry.make_arbiter(f"{__name__}:ScaledArbiter", {"gian": 2})
     assert "gian" in str(e.value) and "gain" in str(e.value)
+    assert "unknown parameter 'gian' (did you mean 'gain'?); valid parameters: gain" in str(e.value)
+
+
+def test_nested_parameter_typo_suggests_among_the_nested_fields() -> None:
+    with pytest.raises(ConfigError) as e:
+        registry.make_arbiter("blend", {"robot": {"crusie": 0.5}}, where="--arbiter")
+    msg = str(e.value)
+    assert msg.startswith("--arbiter.robot.crusie: unknown parameter 'crusie' (did you mean 'cruise'?)"), msg
+    assert "; valid parameters of robot: corridor_margin, cruise," in msg
 
 
 def test_bad_import_string() -> None:
