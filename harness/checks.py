@@ -506,7 +506,12 @@ def add_cli(subparsers: Any) -> None:
     p = subparsers.add_parser("check-arbiter", help="check an arbiter against the plug-in contract")
     p.add_argument("arbiter", help="registered name or import string (pkg.module:Class)")
     p.add_argument("--scenario", help="scenario YAML (default: a built-in room with every obstacle kind)")
-    p.add_argument("--arbiter-param", action="append", metavar="KEY=VALUE", help="arbiter parameter")
+    p.add_argument(
+        "--arbiter-param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="arbiter parameter, the value in YAML (repeatable; robot.cruise=0.5 sets a nested one)",
+    )
     p.add_argument("--user", default="planner", help="user driving the episode (default: planner)")
     p.add_argument("--steps", type=int, default=100, help="control steps of the episode (default 100)")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")

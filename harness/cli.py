@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from harness.errors import HarnessError
+from harness.errors import ConfigError, HarnessError
 
 EXIT_PASS, EXIT_FAIL, EXIT_USAGE, EXIT_ERROR = 0, 1, 2, 3
 
@@ -37,15 +37,69 @@ EXTRA_COMMANDS: dict[str, str] = {
 
 
 def _parse_params(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
-    """``["k=v", ...]`` -> dict, values parsed as YAML scalars (numbers, bools, lists)."""
+    """``["k=v", "a.b=v", ...]`` -> a parameter dict; each value is parsed as YAML.
+
+    A value may be a number, a bool, a string, a list ``[4.0, 4.5]`` or a
+    mapping ``{cruise: 0.5}``. A dotted key sets a nested value:
+    ``robot.cruise=0.5`` gives ``{"robot": {"cruise": 0.5}}``; items are
+    merged in order (mappings deep-merged, anything else replaced), so
+    ``robot.cruise=0.5 robot.k_turn=2`` sets both.
+
+    Raises:
+        ConfigError: an item that is not ``KEY=VALUE``, a value that is not
+            valid YAML, or a dotted key below a value that is not a mapping.
+    """
     import yaml
 
     out: dict[str, Any] = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise HarnessError(f"{flag} {item!r}: expected KEY=VALUE, e.g. {flag} alpha=0.5")
-        out[key] = yaml.safe_load(value)
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or not key or not all(parts):
+            raise ConfigError(
+                f"{item!r} is not KEY=VALUE",
+                path=flag,
+                value=item,
+                expected=f"KEY=VALUE or KEY.SUBKEY=VALUE, e.g. {flag} alpha=0.5 or {flag} robot.cruise=0.5",
+            )
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+            at = f" at character {mark.column + 1}" if mark is not None else ""
+            raise ConfigError(
+                f"{item!r}: the value {text!r} is not valid YAML: {problem}{at}",
+                path=flag,
+                value=text,
+                expected="a YAML value such as 0.5, true, [4.0, 4.5] or {band: [4.0, 4.5]}; "
+                "quote the whole KEY=VALUE for the shell",
+            ) from None
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(
+                    f"{item!r}: {'.'.join(parts[: i + 1])} is already set to {child!r}, not a mapping",
+                    path=flag,
+                    value=item,
+                    expected=f"either {'.'.join(parts[: i + 1])}=VALUE or {key}=VALUE, not both",
+                )
+            node = child
+        last = parts[-1]
+        if isinstance(value, dict) and isinstance(node.get(last), dict):
+            node[last] = _merged(node[last], value)
+        else:
+            node[last] = value
+    return out
+
+
+def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """``a`` updated with ``b``, nested mappings merged."""
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -142,8 +196,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--user", default="planner", help="user name or import string (default: planner)")
     r.add_argument("--arbiter", default="passthrough", help="arbiter name or import string")
-    r.add_argument("--user-param", action="append", metavar="KEY=VALUE", help="user parameter")
-    r.add_argument("--arbiter-param", action="append", metavar="KEY=VALUE", help="arbiter parameter")
+    r.add_argument(
+        "--user-param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="user parameter, the value in YAML (repeatable; a.b=VALUE sets a nested one)",
+    )
+    r.add_argument(
+        "--arbiter-param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="arbiter parameter, the value in YAML (repeatable; robot.cruise=0.5 sets a nested one)",
+    )
     r.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     r.add_argument("--out", help="append the result and step log to this directory")
     r.add_argument("--gui", action="store_true", help="watch the run in the pybullet GUI")

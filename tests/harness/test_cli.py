@@ -1,0 +1,45 @@
+"""The ``sctest run`` command line: parameters, bad input, exit codes, output directory."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from harness.cli import EXIT_USAGE, _parse_params, main
+from harness.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[2]
+DOORWAY = str(ROOT / "scenarios" / "doorway.yaml")
+
+
+def test_params_are_yaml_and_dotted_keys_nest_and_merge() -> None:
+    items = ["alpha=0.5", "robot.cruise=0.5", "robot={k_turn: 2.0}", "robot.lookahead=0.6", "mode=fixed"]
+    assert _parse_params(items, "--arbiter-param") == {
+        "alpha": 0.5,
+        "robot": {"cruise": 0.5, "k_turn": 2.0, "lookahead": 0.6},
+        "mode": "fixed",
+    }
+    assert _parse_params(["tremor.band=[4.0, 4.4]"], "--user-param") == {"tremor": {"band": [4.0, 4.4]}}
+    with pytest.raises(ConfigError, match="robot is already set to 1, not a mapping"):
+        _parse_params(["robot=1", "robot.cruise=0.5"], "--arbiter-param")
+    with pytest.raises(ConfigError, match="is not KEY=VALUE"):
+        _parse_params(["robot..cruise=0.5"], "--arbiter-param")
+
+
+def test_dotted_arbiter_param_sets_the_nested_parameter(capsys) -> None:
+    from harness.registry import make_arbiter
+
+    params = _parse_params(["robot.cruise=0.5"], "--arbiter-param")
+    assert make_arbiter("blend", params).config.robot.cruise == 0.5
+    assert main(["run", DOORWAY, "--arbiter", "blend", "--arbiter-param", "robot.cruis=0.5"]) == EXIT_USAGE
+    assert "did you mean 'cruise'?" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--user-param", "--arbiter-param"])
+def test_malformed_yaml_value_names_the_flag_and_the_value(flag: str, capsys) -> None:
+    assert main(["run", DOORWAY, flag, "tremor={band: [4.0"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    head = f"sctest: error: {flag}: 'tremor={{band: [4.0': the value '{{band: [4.0' is not valid YAML"
+    assert err.startswith(head), err
+    assert "Traceback" not in err and "expected a YAML value" in err
