@@ -126,6 +126,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         arbiter_params=aparams,
         gui=args.gui,
         realtime=args.gui,
+        raise_config_errors=True,  # a user or arbiter unfit for this scenario is bad input (exit 2)
     )
     rec = res.record
     if args.out:

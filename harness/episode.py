@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.errors import EpisodeError, HarnessError
+from harness.errors import ConfigError, EpisodeError, HarnessError
 from harness.scenario import Scenario
 from harness.seeding import episode_rngs
 from harness.steplog import StepLog, StepRecorder
@@ -109,6 +109,7 @@ def run_episode(
     gui: bool = False,
     realtime: bool = False,
     episode_id: str | None = None,
+    raise_config_errors: bool = False,
 ) -> EpisodeResult:
     """Run one episode and return its result; never raises for component failures.
 
@@ -125,6 +126,11 @@ def run_episode(
         gui: watch in the pybullet GUI.
         realtime: sleep to run at wall-clock speed (with ``gui``).
         episode_id: identifier recorded in the result (default derived from the names).
+        raise_config_errors: raise, instead of recording, a
+            :class:`~harness.errors.ConfigError` that the user's or the arbiter's
+            ``reset`` raises (its parameters do not suit this scenario, e.g. a
+            tremor band above the Nyquist frequency of its control rate): bad
+            input, not an episode. ``sctest run`` sets it; a batch records it.
 
     Component failures (an exception, a non-finite command) and an infeasible
     randomised scenario are recorded as an error result, not raised.
@@ -297,6 +303,8 @@ def run_episode(
             ):
                 end_reason = "goal"
     except HarnessError as e:
+        if raise_config_errors and isinstance(e, ConfigError) and phase in ("user.reset", "arbiter.reset"):
+            raise
         record["status"] = "error"
         record["error"] = {
             "type": type(e).__name__,

@@ -43,3 +43,13 @@ def test_malformed_yaml_value_names_the_flag_and_the_value(flag: str, capsys) ->
     head = f"sctest: error: {flag}: 'tremor={{band: [4.0': the value '{{band: [4.0' is not valid YAML"
     assert err.startswith(head), err
     assert "Traceback" not in err and "expected a YAML value" in err
+
+
+def test_user_unfit_for_the_scenario_is_bad_input_before_the_episode(tmp_path: Path, capsys) -> None:
+    """A tremor band above the 5 Hz Nyquist frequency of a 10 Hz scenario: exit 2, no verdict, no record."""
+    argv = ["run", DOORWAY, "--user", "synthetic:tremor", "--user-param", "band=[4.0, 6.0]"]
+    assert main(argv + ["--out", str(tmp_path)]) == EXIT_USAGE
+    out, err = capsys.readouterr()
+    assert "Verdict" not in out and "Criterion" not in out
+    assert "tremor.band" in err and "Nyquist frequency 5 Hz" in err and "Traceback" not in err
+    assert not (tmp_path / "results.jsonl").exists()

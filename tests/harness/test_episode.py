@@ -142,6 +142,19 @@ def test_raising_arbiter_is_recorded_not_raised() -> None:
     assert len(res.log) == 5  # the steps before the failure are kept
 
 
+def test_config_error_at_reset_is_recorded_unless_asked_to_raise() -> None:
+    from harness.errors import ConfigError
+
+    sc = load_scenario(ROOT / "scenarios" / "open_room.yaml")
+    bad = {"band": [4.0, 6.0]}  # above the 5 Hz Nyquist frequency of the 10 Hz control rate
+    res = run_episode(sc, make_user("synthetic:tremor", bad), make_arbiter("passthrough"))
+    assert res.record["status"] == "error" and res.record["error"]["phase"] == "user.reset"
+    with pytest.raises(ConfigError, match="Nyquist"):
+        run_episode(
+            sc, make_user("synthetic:tremor", bad), make_arbiter("passthrough"), raise_config_errors=True
+        )
+
+
 def test_nan_command_is_recorded() -> None:
     sc = scenario_from_text(WALL_ROOM, file="wall.yaml", check=False)
     res = run(sc, arbiter=NanArbiter(at=3))
