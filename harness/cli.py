@@ -110,6 +110,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from harness.results import ResultsWriter
     from harness.scenario import load_scenario
 
+    if args.gui:
+        from harness.world import gui_unavailable
+
+        if why := gui_unavailable():
+            raise HarnessError(f"--gui: {why}")
     scenario = load_scenario(args.scenario)
     uparams = _parse_params(args.user_param, "--user-param")
     aparams = _parse_params(args.arbiter_param, "--arbiter-param")

@@ -69,6 +69,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 from bisect import bisect_right
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Literal
@@ -76,7 +77,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from harness.chair_urdf import chair_urdf, write_urdf
-from harness.errors import EpisodeError
+from harness.errors import EpisodeError, HarnessError
 from harness.types import Command, Obstacles
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -205,6 +206,21 @@ def scan_angles_for(rays: int, fov: float) -> np.ndarray:
 # The world
 
 
+def gui_unavailable() -> str | None:
+    """Why pybullet's GUI window cannot open in this process, or ``None`` when it may.
+
+    On Linux the window needs an X display: without ``DISPLAY`` pybullet
+    would end the whole process (exit status 1, its message swallowed with
+    its banner) instead of raising.
+    """
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        return (
+            "no display to open the pybullet window on (DISPLAY is not set); run without --gui "
+            "(headless; --out DIR keeps the step log), or under a virtual display: xvfb-run -a sctest run ..."
+        )
+    return None
+
+
 @contextlib.contextmanager
 def quiet_stdout() -> Iterator[None]:
     """Send C-level stdout and stderr (fds 1, 2) to /dev/null for the block.
@@ -326,6 +342,8 @@ class World:
         self.dt = 1.0 / scenario.rates.control
         self.dt_physics = 1.0 / scenario.rates.physics
         self._gui = gui
+        if gui and (why := gui_unavailable()):
+            raise HarnessError(f"gui=True: {why}")
         with quiet_stdout():
             self.client = p.connect(p.GUI if gui else p.DIRECT)
         if self.client < 0:
@@ -1021,6 +1039,7 @@ class World:
 
 __all__ = [
     "CLEARANCE_RANGE",
+    "gui_unavailable",
     "CONTACT_TOLERANCE",
     "LidarBackend",
     "World",

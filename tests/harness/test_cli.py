@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness.cli import EXIT_USAGE, _parse_params, main
@@ -53,3 +55,17 @@ def test_user_unfit_for_the_scenario_is_bad_input_before_the_episode(tmp_path: P
     assert "Verdict" not in out and "Criterion" not in out
     assert "tremor.band" in err and "Nyquist frequency 5 Hz" in err and "Traceback" not in err
     assert not (tmp_path / "results.jsonl").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the X display check is Linux's")
+def test_gui_without_a_display_is_bad_input_with_a_way_out(monkeypatch, capsys) -> None:
+    from harness.errors import HarnessError
+    from harness.scenario import load_scenario
+    from harness.world import World
+
+    monkeypatch.setenv("DISPLAY", "")
+    assert main(["run", DOORWAY, "--gui"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "--gui: no display" in err and "DISPLAY is not set" in err and "run without --gui" in err
+    with pytest.raises(HarnessError, match="no display"):  # not pybullet ending the process
+        World(load_scenario(DOORWAY), rng=np.random.default_rng(0), gui=True)
