@@ -161,7 +161,7 @@ def _print_episode(rec: dict[str, Any]) -> None:
         err = rec["error"]
         print(f"ERROR ({err['type']}): {err['message']}", file=sys.stderr)
     results = [CriterionResult(**c) for c in rec["criteria"]]
-    print(format_table(results, rec["verdict"] == "pass"))
+    print(format_table(results, rec["verdict"]))
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

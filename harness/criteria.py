@@ -179,8 +179,14 @@ def evaluate(criteria: Iterable[Any], metrics: Mapping[str, Any]) -> tuple[bool,
     return all(r.passed for r in results), results
 
 
-def format_table(results: Sequence[CriterionResult], verdict: bool) -> str:
-    """A plain-text criteria table, the verdict and the reason for every failure."""
+def format_table(results: Sequence[CriterionResult], verdict: bool | str) -> str:
+    """A plain-text criteria table, the verdict and the reason for every failure.
+
+    ``verdict`` is a bool (passed) or a record's verdict, ``"pass"``,
+    ``"fail"`` or ``"error"`` (an episode that errored: ``Verdict: ERROR``).
+    """
+    if isinstance(verdict, bool):
+        verdict = "pass" if verdict else "fail"
     header = ("Criterion", "Expected", "Actual", "Result")
     rows = [
         (
@@ -199,7 +205,7 @@ def format_table(results: Sequence[CriterionResult], verdict: bool) -> str:
     out = [line(header), line(["-" * w for w in widths])]
     out += [line(row) for row in rows]
     out.append("")
-    out.append(f"Verdict: {'PASS' if verdict else 'FAIL'}")
+    out.append(f"Verdict: {verdict.upper()}")
     out += [f"  - {r.reason}" for r in results if not r.passed]
     return "\n".join(out)
 

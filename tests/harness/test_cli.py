@@ -69,3 +69,22 @@ def test_gui_without_a_display_is_bad_input_with_a_way_out(monkeypatch, capsys) 
     assert "--gui: no display" in err and "DISPLAY is not set" in err and "run without --gui" in err
     with pytest.raises(HarnessError, match="no display"):  # not pybullet ending the process
         World(load_scenario(DOORWAY), rng=np.random.default_rng(0), gui=True)
+
+
+class Boom:
+    """Test double: an arbiter that raises at step 3."""
+
+    def reset(self, scenario) -> None:
+        pass
+
+    def __call__(self, obs, user):
+        if obs.step == 3:
+            raise RuntimeError("boom")
+        return user
+
+
+def test_errored_episode_prints_verdict_error_and_exits_3(capsys) -> None:
+    assert main(["run", DOORWAY, "--arbiter", f"{__name__}:Boom"]) == 3
+    out, err = capsys.readouterr()
+    assert "Verdict: ERROR" in out and "Verdict: FAIL" not in out
+    assert "RuntimeError" in err and "boom" in err

@@ -110,6 +110,7 @@ def test_table_lists_every_criterion_and_verdict():
         assert line[col : col + 4] in ("PASS", "FAIL")
     ok_text = format_table(*reversed(evaluate(crit[:2], metrics())))
     assert "Verdict: PASS" in ok_text and "  - " not in ok_text
+    assert "Verdict: ERROR" in format_table(results, "error")
 
 
 def test_to_dict_is_json():
