@@ -201,7 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario and print its criteria table")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--user", default="planner", help="user name or import string (default: planner)")
-    r.add_argument("--arbiter", default="passthrough", help="arbiter name or import string")
+    r.add_argument(
+        "--arbiter", default="passthrough", help="arbiter name or import string (default: passthrough)"
+    )
     r.add_argument(
         "--user-param",
         action="append",

@@ -88,3 +88,10 @@ def test_errored_episode_prints_verdict_error_and_exits_3(capsys) -> None:
     out, err = capsys.readouterr()
     assert "Verdict: ERROR" in out and "Verdict: FAIL" not in out
     assert "RuntimeError" in err and "boom" in err
+
+
+def test_run_help_shows_the_defaults(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: passthrough)" in text and "(default: planner)" in text
