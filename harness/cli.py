@@ -107,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run one scenario and print its criteria table."""
     from harness.episode import run_episode
     from harness.registry import make_arbiter, make_user
-    from harness.results import ResultsWriter
+    from harness.results import ResultsWriter, free_episode_id
     from harness.scenario import load_scenario
 
     if args.gui:
@@ -134,14 +134,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise_config_errors=True,  # a user or arbiter unfit for this scenario is bad input (exit 2)
     )
     rec = res.record
+    again = ""
     if args.out:
-        ResultsWriter(args.out).write(rec, res.log)
+        eid = free_episode_id(args.out, rec["episode_id"])
+        if eid != rec["episode_id"]:
+            again = f" as {eid} ({args.out} already held {rec['episode_id']}, kept as it was)"
+            rec["episode_id"] = eid
+        rec = ResultsWriter(args.out).write(rec, res.log)
     if args.json:
         print(json.dumps(rec, default=str))
     else:
         _print_episode(rec)
         if args.out:
-            print(f"results appended to {Path(args.out) / 'results.jsonl'}")
+            print(f"results appended to {Path(args.out) / 'results.jsonl'}{again}")
     if rec["status"] == "error":
         return EXIT_ERROR
     return EXIT_PASS if rec["verdict"] == "pass" else EXIT_FAIL

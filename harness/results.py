@@ -70,6 +70,30 @@ class ResultsWriter:
         return record
 
 
+def free_episode_id(out_dir: str | Path, episode_id: str) -> str:
+    """``episode_id``, or ``episode_id-2``, ``-3``, ... if ``out_dir`` already holds that id or its step log.
+
+    For ``sctest run --out``: running the same episode again into a directory
+    records it beside the earlier one instead of overwriting the earlier
+    one's step log (a batch never reuses an id: it resumes or refuses).
+    """
+    d = Path(out_dir)
+    taken: set[str] = set()
+    if (d / RESULTS_FILE).exists():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a torn last line: its id is not taken
+            taken = {str(r.get("episode_id")) for r in iter_results(d)}
+
+    def free(eid: str) -> bool:
+        return eid not in taken and not (d / EPISODES_DIR / f"{safe_name(eid)}.npz").exists()
+
+    eid, n = episode_id, 1
+    while not free(eid):
+        n += 1
+        eid = f"{episode_id}-{n}"
+    return eid
+
+
 def read_results(path: str | Path) -> list[dict[str, Any]]:
     """Every record of a results file (or of ``DIR/results.jsonl``).
 

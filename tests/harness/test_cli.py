@@ -95,3 +95,21 @@ def test_run_help_shows_the_defaults(capsys) -> None:
         main(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: passthrough)" in text and "(default: planner)" in text
+
+
+def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path: Path, capsys) -> None:
+    from harness.results import read_results
+    from harness.steplog import StepLog
+
+    argv = ["run", DOORWAY, "--arbiter", "blend", "--arbiter-param", "mode=fixed", "--out", str(tmp_path)]
+    assert main(argv + ["--arbiter-param", "alpha=0.0"]) == 0
+    first = read_results(tmp_path)[0]
+    first_log = (tmp_path / first["steplog"]).read_bytes()
+    assert main(argv + ["--arbiter-param", "alpha=1.0"]) in (0, 1)
+    assert "already held" in capsys.readouterr().out
+    a, b = read_results(tmp_path)
+    assert a == first and b["episode_id"] == first["episode_id"] + "-2"
+    assert (tmp_path / a["steplog"]).read_bytes() == first_log
+    assert a["steplog"] != b["steplog"]
+    cmds = [StepLog.load(tmp_path / r["steplog"]).cmd.tolist() for r in (a, b)]
+    assert cmds[0] != cmds[1]  # two runs (alpha 0 and 1), two logs
