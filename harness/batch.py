@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from harness.errors import ConfigError, HarnessError, StaleResultsError
-from harness.executors import EXECUTORS, make_executor
+from harness.executors import EXECUTORS, check_episode_fn, make_executor
 from harness.results import EPISODES_DIR, RESULTS_FILE, ResultsWriter, iter_results
 from harness.stats import Cell, cells_from_records
 from harness.suite import EpisodeSpec, Suite, load_suite
@@ -324,6 +324,7 @@ def run_suite(
             ``overwrite`` was given, or they were recorded under another configuration.
     """
     suite, specs = plan(suite, check=check, shard=shard)
+    check_episode_fn(episode_fn)
     out = Path(out)
     if timeout is not None and timeout <= 0:
         raise ConfigError(f"timeout must be > 0 seconds, got {timeout}", path="--timeout")
@@ -437,6 +438,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise ConfigError("sctest batch needs --out DIR (or --dry-run)", path="--out")
+    check_episode_fn(args.episode_fn, where="--episode-fn")
     show = False if args.quiet else None
     s = run_suite(
         suite,

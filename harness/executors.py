@@ -71,6 +71,28 @@ def _resolve_fn(episode_fn: Any) -> Callable[..., Any]:
     return episode_fn
 
 
+def check_episode_fn(episode_fn: Any, *, where: str = "episode_fn") -> None:
+    """Resolve ``episode_fn`` (an import string, a callable or ``None``) now, before any episode.
+
+    Raises:
+        ConfigError: naming ``where``, when it cannot be imported or is not callable
+            (otherwise every episode of the batch would error with it).
+    """
+    from harness.errors import ConfigError, UnknownComponentError
+
+    try:
+        fn = _resolve_fn(episode_fn)
+    except UnknownComponentError as e:
+        raise ConfigError(str(e), path=where, value=episode_fn) from None
+    if not callable(fn):
+        raise ConfigError(
+            f"{episode_fn!r} is a {type(fn).__name__}, not a function",
+            path=where,
+            value=episode_fn,
+            expected="'package.module:function' with run_episode's signature",
+        )
+
+
 _SCENARIOS: dict[str, Any] = {}
 
 
@@ -716,6 +738,7 @@ __all__ = [
     "RayExecutor",
     "SerialExecutor",
     "default_workers",
+    "check_episode_fn",
     "error_record",
     "execute",
     "make_executor",

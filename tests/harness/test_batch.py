@@ -356,6 +356,19 @@ def test_cli_batch_dry_run_lists_the_cells(tmp_path, capsys):
     assert "4 cells x 2 seeds x 3 repetitions = 24 episodes" in out
 
 
+def test_a_bad_episode_fn_is_refused_before_the_batch_starts(tmp_path, capsys):
+    suite = write_suite(tmp_path, arbiters=["safe"], seeds=[0], repetitions=1, scenarios=["room_a"])
+    out = tmp_path / "out"
+    assert main(["batch", str(suite), "--out", str(out), "--episode-fn", "myloop", "--no-check"]) == 2
+    err = capsys.readouterr().err
+    assert "--episode-fn: cannot load episode function 'myloop': not an import string" in err
+    assert main(["batch", str(suite), "--out", str(out), "--episode-fn", "batch_doubles:fake_episod"]) == 2
+    assert "did you mean 'fake_episode'?" in capsys.readouterr().err
+    assert not out.exists()  # nothing started, no error records
+    with pytest.raises(HarnessError, match="episode_fn: .* is a str, not a function"):
+        run_suite(suite, out, executor="serial", episode_fn="harness.episode:RESULT_SCHEMA", check=False)
+
+
 # ---------------------------------------------------------------------------
 # Real episodes (harness.episode.run_episode, pybullet)
 
