@@ -13,7 +13,6 @@ message on stderr, no traceback), 3 the episode errored.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -107,7 +106,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run one scenario and print its criteria table."""
     from harness.episode import run_episode
     from harness.registry import make_arbiter, make_user
-    from harness.results import ResultsWriter, free_episode_id
+    from harness.results import ResultsWriter, free_episode_id, to_json
     from harness.scenario import load_scenario
 
     if args.gui:
@@ -142,7 +141,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             rec["episode_id"] = eid
         rec = ResultsWriter(args.out).write(rec, res.log)
     if args.json:
-        print(json.dumps(rec, default=str))
+        print(to_json(rec))  # as results.jsonl holds it: strict JSON, non-finite numbers as null
     else:
         _print_episode(rec)
         if args.out:

@@ -177,7 +177,9 @@ def compute_metrics(
         A dict with exactly the keys of :data:`METRIC_NAMES`; values are
         ``bool``, ``int``, ``float`` or ``None`` (undefined, see
         :data:`UNDEFINED_REASONS`). ``min_clearance`` and ``mean_clearance``
-        are ``inf`` only when no obstacle existed.
+        are at most :data:`harness.world.CLEARANCE_RANGE` (3 m) for a log
+        the world recorded (it records 3 m when nothing is nearer); ``inf``
+        only for a log whose clearance entries are ``inf``.
     """
     prof = _profile(profile)
     n = len(log)

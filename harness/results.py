@@ -41,6 +41,11 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def to_json(record: dict[str, Any]) -> str:
+    """A record as one line of strict JSON, as ``results.jsonl`` holds it (non-finite numbers as null)."""
+    return json.dumps(_clean(record), allow_nan=False, sort_keys=False)
+
+
 def safe_name(text: str) -> str:
     """A file-name-safe version of an episode id."""
     return re.sub(r"[^A-Za-z0-9_.=+-]", "_", text)[:200]
@@ -62,7 +67,7 @@ class ResultsWriter:
             rel = f"{EPISODES_DIR}/{safe_name(record['episode_id'])}.npz"
             log.save(self.dir / rel)
             record["steplog"] = rel
-        line = json.dumps(_clean(record), allow_nan=False, sort_keys=False)
+        line = to_json(record)
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
             fh.flush()

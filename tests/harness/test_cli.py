@@ -113,3 +113,24 @@ def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path:
     assert a["steplog"] != b["steplog"]
     cmds = [StepLog.load(tmp_path / r["steplog"]).cmd.tolist() for r in (a, b)]
     assert cmds[0] != cmds[1]  # two runs (alpha 0 and 1), two logs
+
+
+def test_json_output_is_strict_json_like_results_jsonl(monkeypatch, capsys) -> None:
+    import json
+    import math
+
+    import harness.metrics
+
+    real = harness.metrics.compute_metrics
+
+    def with_inf(*a, **kw):  # as for a step log whose clearance entries are all inf
+        return {**real(*a, **kw), "min_clearance": math.inf, "mean_clearance": math.inf}
+
+    monkeypatch.setattr(harness.metrics, "compute_metrics", with_inf)
+    main(["run", DOORWAY, "--json"])
+
+    def refuse(name: str):
+        raise AssertionError(f"non-strict JSON constant {name}")
+
+    rec = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert rec["metrics"]["min_clearance"] is None and rec["metrics"]["mean_clearance"] is None

@@ -253,6 +253,14 @@ def test_clearance_one_metre_from_a_wall() -> None:
         assert w.clearance() == pytest.approx(1.0 - w.profile.rear_overhang, abs=0.005)
 
 
+def test_clearance_is_capped_at_the_clearance_range() -> None:
+    """Nothing within CLEARANCE_RANGE reads CLEARANCE_RANGE (3 m), not inf (docs/metrics.md)."""
+    from harness.world import CLEARANCE_RANGE
+
+    with world(room(start="[6.0, 5.0, 0.0]", bounds="[0, 0, 12, 10]")) as w:
+        assert CLEARANCE_RANGE == 3.0 and w.clearance() == CLEARANCE_RANGE
+
+
 def test_driving_into_a_wall_contact_and_clearance() -> None:
     with world(room(start="[2.2, 2.0, 0.0]", extra=WALL)) as w:
         clear, contact = [w.clearance()], []
