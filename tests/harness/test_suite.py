@@ -179,3 +179,28 @@ def test_every_shipped_suite_validates(path):
     pytest.importorskip("harness.feasibility", reason="the feasibility check has not landed yet")
     s = load_suite(path, check=True)
     assert s.episodes()
+
+
+def test_the_suite_example_of_docs_batch_md_validates(tmp_path, monkeypatch):
+    """docs/batch.md's suite file, with its paths made real: every component builds."""
+    import shutil
+
+    doc = (ROOT / "docs" / "batch.md").read_text()
+    text = doc.split("## The suite file", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
+    for f in (ROOT / "scenarios").glob("*.yaml"):
+        shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "suites" / "demos").mkdir(parents=True)
+    few_shot = ROOT / "style_models" / "pretrained" / "few_shot"
+    shutil.copy(few_shot / "noisy" / "demos.npz", tmp_path / "suites" / "demos" / "bob.npz")
+    (tmp_path / "lab" / "my_lab").mkdir(parents=True)
+    (tmp_path / "lab" / "my_lab" / "__init__.py").write_text("")
+    (tmp_path / "lab" / "my_lab" / "arbiters.py").write_text(
+        "class VfhArbiter:\n"
+        "    def reset(self, scenario): ...\n"
+        "    def __call__(self, obs, user): return user\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path / "lab"))
+    (tmp_path / "suites" / "nightly.yaml").write_text(text)
+    s = load_suite(tmp_path / "suites" / "nightly.yaml", check=True)
+    assert "tremor-strong" in {u.label for u in s.users}
+    assert len(s.episodes()) == len(s.cells()) * 3 * 4
