@@ -179,3 +179,15 @@ def test_moving_obstacle_positions() -> None:
     assert m.position(4.0) == pytest.approx((1.0, 0.0))  # on its way back
     once = MovingObstacle(path=[(0, 0), (2, 0)], speed=1.0, mode="once")
     assert once.position(10.0) == pytest.approx((2.0, 0.0))
+
+
+def test_the_full_example_of_docs_scenarios_md_validates(tmp_path: Path) -> None:
+    """Every field of the documented example, feasibility included (sctest validate)."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    text = doc.split("```yaml\n", 1)[1].split("```", 1)[0]
+    for key in ("walls:", "boxes:", "cylinders:", "doorways:", "moving:", "randomize:", "termination:"):
+        assert key in text
+    f = tmp_path / "example.yaml"
+    f.write_text(text)
+    sc = load_scenario(f)
+    assert sc.map.walls and sc.map.boxes and sc.map.cylinders and sc.map.doorways and sc.map.moving
