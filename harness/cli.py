@@ -13,13 +13,12 @@ message on stderr, no traceback), 3 the episode errored.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from harness.errors import HarnessError
+from harness.errors import ConfigError, HarnessError
 
 EXIT_PASS, EXIT_FAIL, EXIT_USAGE, EXIT_ERROR = 0, 1, 2, 3
 
@@ -38,15 +37,69 @@ EXTRA_COMMANDS: dict[str, str] = {
 
 
 def _parse_params(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
-    """``["k=v", ...]`` -> dict, values parsed as YAML scalars (numbers, bools, lists)."""
+    """``["k=v", "a.b=v", ...]`` -> a parameter dict; each value is parsed as YAML.
+
+    A value may be a number, a bool, a string, a list ``[4.0, 4.5]`` or a
+    mapping ``{cruise: 0.5}``. A dotted key sets a nested value:
+    ``robot.cruise=0.5`` gives ``{"robot": {"cruise": 0.5}}``; items are
+    merged in order (mappings deep-merged, anything else replaced), so
+    ``robot.cruise=0.5 robot.k_turn=2`` sets both.
+
+    Raises:
+        ConfigError: an item that is not ``KEY=VALUE``, a value that is not
+            valid YAML, or a dotted key below a value that is not a mapping.
+    """
     import yaml
 
     out: dict[str, Any] = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise HarnessError(f"{flag} {item!r}: expected KEY=VALUE, e.g. {flag} alpha=0.5")
-        out[key] = yaml.safe_load(value)
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or not key or not all(parts):
+            raise ConfigError(
+                f"{item!r} is not KEY=VALUE",
+                path=flag,
+                value=item,
+                expected=f"KEY=VALUE or KEY.SUBKEY=VALUE, e.g. {flag} alpha=0.5 or {flag} robot.cruise=0.5",
+            )
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+            at = f" at character {mark.column + 1}" if mark is not None else ""
+            raise ConfigError(
+                f"{item!r}: the value {text!r} is not valid YAML: {problem}{at}",
+                path=flag,
+                value=text,
+                expected="a YAML value such as 0.5, true, [4.0, 4.5] or {band: [4.0, 4.5]}; "
+                "quote the whole KEY=VALUE for the shell",
+            ) from None
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(
+                    f"{item!r}: {'.'.join(parts[: i + 1])} is already set to {child!r}, not a mapping",
+                    path=flag,
+                    value=item,
+                    expected=f"either {'.'.join(parts[: i + 1])}=VALUE or {key}=VALUE, not both",
+                )
+            node = child
+        last = parts[-1]
+        if isinstance(value, dict) and isinstance(node.get(last), dict):
+            node[last] = _merged(node[last], value)
+        else:
+            node[last] = value
+    return out
+
+
+def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """``a`` updated with ``b``, nested mappings merged."""
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -54,9 +107,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run one scenario and print its criteria table."""
     from harness.episode import run_episode
     from harness.registry import make_arbiter, make_user
-    from harness.results import ResultsWriter
+    from harness.results import ResultsWriter, free_episode_id, to_json
     from harness.scenario import load_scenario
 
+    if args.gui:
+        from harness.world import gui_unavailable
+
+        if why := gui_unavailable():
+            raise HarnessError(f"--gui: {why}")
     scenario = load_scenario(args.scenario)
     uparams = _parse_params(args.user_param, "--user-param")
     aparams = _parse_params(args.arbiter_param, "--arbiter-param")
@@ -73,16 +131,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         arbiter_params=aparams,
         gui=args.gui,
         realtime=args.gui,
+        raise_config_errors=True,  # a user or arbiter unfit for this scenario is bad input (exit 2)
     )
     rec = res.record
+    again = ""
     if args.out:
-        ResultsWriter(args.out).write(rec, res.log)
+        eid = free_episode_id(args.out, rec["episode_id"])
+        if eid != rec["episode_id"]:
+            again = f" as {eid} ({args.out} already held {rec['episode_id']}, kept as it was)"
+            rec["episode_id"] = eid
+        rec = ResultsWriter(args.out).write(rec, res.log)
     if args.json:
-        print(json.dumps(rec, default=str))
+        print(to_json(rec))  # as results.jsonl holds it: strict JSON, non-finite numbers as null
     else:
         _print_episode(rec)
         if args.out:
-            print(f"results appended to {Path(args.out) / 'results.jsonl'}")
+            print(f"results appended to {Path(args.out) / 'results.jsonl'}{again}")
     if rec["status"] == "error":
         return EXIT_ERROR
     return EXIT_PASS if rec["verdict"] == "pass" else EXIT_FAIL
@@ -102,7 +166,7 @@ def _print_episode(rec: dict[str, Any]) -> None:
         err = rec["error"]
         print(f"ERROR ({err['type']}): {err['message']}", file=sys.stderr)
     results = [CriterionResult(**c) for c in rec["criteria"]]
-    print(format_table(results, rec["verdict"] == "pass"))
+    print(format_table(results, rec["verdict"]))
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -142,9 +206,21 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario and print its criteria table")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--user", default="planner", help="user name or import string (default: planner)")
-    r.add_argument("--arbiter", default="passthrough", help="arbiter name or import string")
-    r.add_argument("--user-param", action="append", metavar="KEY=VALUE", help="user parameter")
-    r.add_argument("--arbiter-param", action="append", metavar="KEY=VALUE", help="arbiter parameter")
+    r.add_argument(
+        "--arbiter", default="passthrough", help="arbiter name or import string (default: passthrough)"
+    )
+    r.add_argument(
+        "--user-param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="user parameter, the value in YAML (repeatable; a.b=VALUE sets a nested one)",
+    )
+    r.add_argument(
+        "--arbiter-param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="arbiter parameter, the value in YAML (repeatable; robot.cruise=0.5 sets a nested one)",
+    )
     r.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     r.add_argument("--out", help="append the result and step log to this directory")
     r.add_argument("--gui", action="store_true", help="watch the run in the pybullet GUI")

@@ -41,6 +41,11 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def to_json(record: dict[str, Any]) -> str:
+    """A record as one line of strict JSON, as ``results.jsonl`` holds it (non-finite numbers as null)."""
+    return json.dumps(_clean(record), allow_nan=False, sort_keys=False)
+
+
 def safe_name(text: str) -> str:
     """A file-name-safe version of an episode id."""
     return re.sub(r"[^A-Za-z0-9_.=+-]", "_", text)[:200]
@@ -62,12 +67,36 @@ class ResultsWriter:
             rel = f"{EPISODES_DIR}/{safe_name(record['episode_id'])}.npz"
             log.save(self.dir / rel)
             record["steplog"] = rel
-        line = json.dumps(_clean(record), allow_nan=False, sort_keys=False)
+        line = to_json(record)
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
             fh.flush()
             os.fsync(fh.fileno())
         return record
+
+
+def free_episode_id(out_dir: str | Path, episode_id: str) -> str:
+    """``episode_id``, or ``episode_id-2``, ``-3``, ... if ``out_dir`` already holds that id or its step log.
+
+    For ``sctest run --out``: running the same episode again into a directory
+    records it beside the earlier one instead of overwriting the earlier
+    one's step log (a batch never reuses an id: it resumes or refuses).
+    """
+    d = Path(out_dir)
+    taken: set[str] = set()
+    if (d / RESULTS_FILE).exists():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a torn last line: its id is not taken
+            taken = {str(r.get("episode_id")) for r in iter_results(d)}
+
+    def free(eid: str) -> bool:
+        return eid not in taken and not (d / EPISODES_DIR / f"{safe_name(eid)}.npz").exists()
+
+    eid, n = episode_id, 1
+    while not free(eid):
+        n += 1
+        eid = f"{episode_id}-{n}"
+    return eid
 
 
 def read_results(path: str | Path) -> list[dict[str, Any]]:

@@ -73,6 +73,15 @@ def test_top_level_typo_reported_before_missing(tmp_path: Path) -> None:
     assert "bad.yaml:7" in str(e.value)
 
 
+def test_unknown_key_without_suggestion_is_its_own_clause(tmp_path: Path) -> None:
+    text = GOOD.replace("goal:", "map_extra: 1\ngoal:")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(write(tmp_path, text))
+    msg = str(e.value)
+    assert "unknown key 'map_extra'; valid keys here: chair, criteria," in msg, msg
+    assert "did you mean" not in msg
+
+
 def test_negative_radius(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as e:
         load_scenario(write(tmp_path, GOOD.replace("radius: 0.3", "radius: -0.3")))
@@ -170,3 +179,15 @@ def test_moving_obstacle_positions() -> None:
     assert m.position(4.0) == pytest.approx((1.0, 0.0))  # on its way back
     once = MovingObstacle(path=[(0, 0), (2, 0)], speed=1.0, mode="once")
     assert once.position(10.0) == pytest.approx((2.0, 0.0))
+
+
+def test_the_full_example_of_docs_scenarios_md_validates(tmp_path: Path) -> None:
+    """Every field of the documented example, feasibility included (sctest validate)."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    text = doc.split("```yaml\n", 1)[1].split("```", 1)[0]
+    for key in ("walls:", "boxes:", "cylinders:", "doorways:", "moving:", "randomize:", "termination:"):
+        assert key in text
+    f = tmp_path / "example.yaml"
+    f.write_text(text)
+    sc = load_scenario(f)
+    assert sc.map.walls and sc.map.boxes and sc.map.cylinders and sc.map.doorways and sc.map.moving

@@ -1,0 +1,136 @@
+"""The ``sctest run`` command line: parameters, bad input, exit codes, output directory."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.cli import EXIT_USAGE, _parse_params, main
+from harness.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[2]
+DOORWAY = str(ROOT / "scenarios" / "doorway.yaml")
+
+
+def test_params_are_yaml_and_dotted_keys_nest_and_merge() -> None:
+    items = ["alpha=0.5", "robot.cruise=0.5", "robot={k_turn: 2.0}", "robot.lookahead=0.6", "mode=fixed"]
+    assert _parse_params(items, "--arbiter-param") == {
+        "alpha": 0.5,
+        "robot": {"cruise": 0.5, "k_turn": 2.0, "lookahead": 0.6},
+        "mode": "fixed",
+    }
+    assert _parse_params(["tremor.band=[4.0, 4.4]"], "--user-param") == {"tremor": {"band": [4.0, 4.4]}}
+    with pytest.raises(ConfigError, match="robot is already set to 1, not a mapping"):
+        _parse_params(["robot=1", "robot.cruise=0.5"], "--arbiter-param")
+    with pytest.raises(ConfigError, match="is not KEY=VALUE"):
+        _parse_params(["robot..cruise=0.5"], "--arbiter-param")
+
+
+def test_dotted_arbiter_param_sets_the_nested_parameter(capsys) -> None:
+    from harness.registry import make_arbiter
+
+    params = _parse_params(["robot.cruise=0.5"], "--arbiter-param")
+    assert make_arbiter("blend", params).config.robot.cruise == 0.5
+    assert main(["run", DOORWAY, "--arbiter", "blend", "--arbiter-param", "robot.cruis=0.5"]) == EXIT_USAGE
+    assert "did you mean 'cruise'?" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--user-param", "--arbiter-param"])
+def test_malformed_yaml_value_names_the_flag_and_the_value(flag: str, capsys) -> None:
+    assert main(["run", DOORWAY, flag, "tremor={band: [4.0"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    head = f"sctest: error: {flag}: 'tremor={{band: [4.0': the value '{{band: [4.0' is not valid YAML"
+    assert err.startswith(head), err
+    assert "Traceback" not in err and "expected a YAML value" in err
+
+
+def test_user_unfit_for_the_scenario_is_bad_input_before_the_episode(tmp_path: Path, capsys) -> None:
+    """A tremor band above the 5 Hz Nyquist frequency of a 10 Hz scenario: exit 2, no verdict, no record."""
+    argv = ["run", DOORWAY, "--user", "synthetic:tremor", "--user-param", "band=[4.0, 6.0]"]
+    assert main(argv + ["--out", str(tmp_path)]) == EXIT_USAGE
+    out, err = capsys.readouterr()
+    assert "Verdict" not in out and "Criterion" not in out
+    assert "tremor.band" in err and "Nyquist frequency 5 Hz" in err and "Traceback" not in err
+    assert not (tmp_path / "results.jsonl").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the X display check is Linux's")
+def test_gui_without_a_display_is_bad_input_with_a_way_out(monkeypatch, capsys) -> None:
+    from harness.errors import HarnessError
+    from harness.scenario import load_scenario
+    from harness.world import World
+
+    monkeypatch.setenv("DISPLAY", "")
+    assert main(["run", DOORWAY, "--gui"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "--gui: no display" in err and "DISPLAY is not set" in err and "run without --gui" in err
+    with pytest.raises(HarnessError, match="no display"):  # not pybullet ending the process
+        World(load_scenario(DOORWAY), rng=np.random.default_rng(0), gui=True)
+
+
+class Boom:
+    """Test double: an arbiter that raises at step 3."""
+
+    def reset(self, scenario) -> None:
+        pass
+
+    def __call__(self, obs, user):
+        if obs.step == 3:
+            raise RuntimeError("boom")
+        return user
+
+
+def test_errored_episode_prints_verdict_error_and_exits_3(capsys) -> None:
+    assert main(["run", DOORWAY, "--arbiter", f"{__name__}:Boom"]) == 3
+    out, err = capsys.readouterr()
+    assert "Verdict: ERROR" in out and "Verdict: FAIL" not in out
+    assert "RuntimeError" in err and "boom" in err
+
+
+def test_run_help_shows_the_defaults(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: passthrough)" in text and "(default: planner)" in text
+
+
+def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path: Path, capsys) -> None:
+    from harness.results import read_results
+    from harness.steplog import StepLog
+
+    argv = ["run", DOORWAY, "--arbiter", "blend", "--arbiter-param", "mode=fixed", "--out", str(tmp_path)]
+    assert main(argv + ["--arbiter-param", "alpha=0.0"]) == 0
+    first = read_results(tmp_path)[0]
+    first_log = (tmp_path / first["steplog"]).read_bytes()
+    assert main(argv + ["--arbiter-param", "alpha=1.0"]) in (0, 1)
+    assert "already held" in capsys.readouterr().out
+    a, b = read_results(tmp_path)
+    assert a == first and b["episode_id"] == first["episode_id"] + "-2"
+    assert (tmp_path / a["steplog"]).read_bytes() == first_log
+    assert a["steplog"] != b["steplog"]
+    cmds = [StepLog.load(tmp_path / r["steplog"]).cmd.tolist() for r in (a, b)]
+    assert cmds[0] != cmds[1]  # two runs (alpha 0 and 1), two logs
+
+
+def test_json_output_is_strict_json_like_results_jsonl(monkeypatch, capsys) -> None:
+    import json
+    import math
+
+    import harness.metrics
+
+    real = harness.metrics.compute_metrics
+
+    def with_inf(*a, **kw):  # as for a step log whose clearance entries are all inf
+        return {**real(*a, **kw), "min_clearance": math.inf, "mean_clearance": math.inf}
+
+    monkeypatch.setattr(harness.metrics, "compute_metrics", with_inf)
+    main(["run", DOORWAY, "--json"])
+
+    def refuse(name: str):
+        raise AssertionError(f"non-strict JSON constant {name}")
+
+    rec = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert rec["metrics"]["min_clearance"] is None and rec["metrics"]["mean_clearance"] is None
