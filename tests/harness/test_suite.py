@@ -162,6 +162,19 @@ def test_bad_component_params_fail_at_load(scen):
     assert "suite.yaml:3" in str(e.value) and "sped" in str(e.value)
 
 
+def test_a_user_whose_parameters_do_not_suit_a_scenario_fails_at_load(scen):
+    # a tremor band above the Nyquist frequency of the scenario's control rate: caught by the user's reset,
+    # before the batch, instead of every episode of that user being recorded as an error
+    users = "users: [planner, {name: synthetic:tremor, params: {band: [4.0, 6.0]}, label: fast}]"
+    with pytest.raises(ConfigError) as e:
+        _suite(scen, BASE.replace("users: [planner]", users), build=True)
+    msg = str(e.value)
+    assert "suite.yaml:3" in msg and "user 'fast' cannot drive scenario 'room_a'" in msg and "Nyquist" in msg
+    # a band below it loads
+    ok = users.replace("[4.0, 6.0]", "[3.0, 3.5]")
+    assert len(_suite(scen, BASE.replace("users: [planner]", ok), build=True).users) == 2
+
+
 def test_a_suite_must_be_a_mapping():
     with pytest.raises(ConfigError, match="mapping"):
         suite_from_text("- a\n- b\n", file="x.yaml")
