@@ -181,6 +181,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
         except HarnessError as e:
             bad += 1
             print(f"FAIL  {e}")
+            for other in getattr(e, "more", []):
+                print(f"      {other}")
     return EXIT_USAGE if bad else EXIT_PASS
 
 

@@ -41,6 +41,8 @@ class ConfigError(HarnessError, ValueError):
         self.value = value
         self.expected = expected
         self.reason = message
+        #: further errors of the same input, each a ConfigError (a file's other schema errors)
+        self.more: list[ConfigError] = []
         super().__init__(self._render())
 
     def _render(self) -> str:

@@ -569,12 +569,24 @@ def config_error_from_validation(
     """Turn the first pydantic error into a ConfigError naming file, line, path, value.
 
     ``model`` is the schema that was validated (default :class:`Scenario`),
-    whose fields a misspelt key is compared with.
+    whose fields a misspelt key is compared with. The others, each as a
+    ConfigError of its own, are in the returned error's ``more`` (``sctest
+    validate`` prints them all).
     """
     errs = exc.errors(include_url=False)
     # A misspelt key also makes the real key "missing": report the typo first.
     errs.sort(key=lambda e: e["type"] != "extra_forbidden")
-    err = errs[0]
+    first = _one_error(errs[0], data, file, lines, model)
+    more = f" (and {len(errs) - 1} more error(s))" if len(errs) > 1 else ""
+    out = ConfigError(first.reason + more, file=file, line=first.line, path=first.path, value=first.value)
+    out.more = [_one_error(e, data, file, lines, model) for e in errs[1:]]
+    return out
+
+
+def _one_error(
+    err: Any, data: Any, file: str | None, lines: dict[tuple, int], model: type[BaseModel] | None
+) -> ConfigError:
+    """One pydantic error as a ConfigError (see :func:`config_error_from_validation`)."""
     loc = _clean_loc(err["loc"], data)
     found, value = _lookup(data, loc)
     line = None
@@ -601,8 +613,7 @@ def config_error_from_validation(
         msg = "required field is missing"
     elif found:
         msg = f"{value!r} is invalid: {msg}"
-    more = f" (and {len(errs) - 1} more error(s))" if len(errs) > 1 else ""
-    return ConfigError(msg + more, file=file, line=line, path=_fmt_path(loc), value=value)
+    return ConfigError(msg, file=file, line=line, path=_fmt_path(loc), value=value)
 
 
 def model_at(model: type[BaseModel], loc: Sequence[Any]) -> type[BaseModel] | None:

@@ -134,3 +134,19 @@ def test_json_output_is_strict_json_like_results_jsonl(monkeypatch, capsys) -> N
 
     rec = json.loads(capsys.readouterr().out, parse_constant=refuse)
     assert rec["metrics"]["min_clearance"] is None and rec["metrics"]["mean_clearance"] is None
+
+
+def test_validate_lists_every_schema_error_of_a_file_each_with_its_line(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "name: bad\nmap:\n  bounds: [0, 0, 8, 5]\n  cylinders:\n"
+        "    - {center: [3, 3], radious: 0.3, height: 1}\n"
+        "start: [1.2, 3.5, -0.4]\ngoal: {x: 6.8, y: 2.0, tolerance: 0.3}\ntime_limt: 30\n"
+    )
+    assert main(["validate", str(bad)]) == EXIT_USAGE
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"FAIL  {bad}:5 map.cylinders[0].radious: unknown key 'radious'")
+    assert out[0].endswith("(and 2 more error(s))") and len(out) == 3
+    typo = f"{bad}:8 time_limt: unknown key 'time_limt'; did you mean 'time_limit'?"
+    assert any(typo in x for x in out[1:])
+    assert any(f"{bad}:5 map.cylinders[0].radius: required field is missing" in x for x in out[1:])
