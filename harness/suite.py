@@ -370,6 +370,25 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _override_reason(err: dict[str, Any]) -> str:
+    """An ``override`` error in words: a misspelt key with a "did you mean" and the valid keys there."""
+    if err["type"] != "extra_forbidden":
+        return str(err["msg"])
+    import difflib
+
+    from harness.errors import join_clauses
+    from harness.scenario import model_at
+
+    key = str(err["loc"][-1])
+    model = model_at(Scenario, err["loc"][:-1])
+    if model is None:
+        return f"unknown key {key!r}"
+    fields = sorted(model.model_fields)
+    close = difflib.get_close_matches(key, fields, n=1)
+    hint = [f"did you mean {close[0]!r}?"] if close else []
+    return join_clauses([f"unknown key {key!r}", *hint, f"valid keys here: {', '.join(fields)}"])
+
+
 def _resolve_scenarios(
     spec: SuiteSpec, base: Path, file: str | None, lines: dict, check: bool
 ) -> list[ScenarioEntry]:
@@ -396,10 +415,12 @@ def _resolve_scenarios(
                 try:
                     sc2 = Scenario.model_validate(_deep_merge(data, spec.override))
                 except ValidationError as e:
-                    err = e.errors(include_url=False)[0]
+                    errs = e.errors(include_url=False)
+                    errs.sort(key=lambda x: x["type"] != "extra_forbidden")  # a typo before what it hides
+                    err = errs[0]
                     loc = ".".join(str(x) for x in err["loc"])
                     raise ConfigError(
-                        f"{err['msg']} (in scenario {sc.name!r})",
+                        f"{_override_reason(err)} (in scenario {sc.name!r})",
                         file=file,
                         line=lines.get(("override",)),
                         path=f"override.{loc}",
