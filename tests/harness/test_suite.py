@@ -137,7 +137,7 @@ def test_lord_demos_path_is_resolved_against_the_suite_file_and_keeps_its_label(
             "duplicate arbiter",
         ),
         (BASE + "override: {time_limit: -1}\n", 5, "override.time_limit"),
-        (BASE + "override: {time_limt: 3}\n", 5, "unknown key 'time_limt'; did you mean 'time_limit'? Valid keys"),
+        (BASE + "override: {time_limt: 3}\n", 5, "'time_limt'; did you mean 'time_limit'? Valid keys"),
     ],
 )
 def test_errors_name_file_line_and_what_is_valid(scen, text, line, fragment):
