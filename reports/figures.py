@@ -295,7 +295,7 @@ def comparison_figure(
     ax.set_ylabel("collision rate (per cell)")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title("intervention versus safety")
-    if arbiters:
+    if ax.get_legend_handles_labels()[0]:  # no point when every cell errored: no legend (nor its warning)
         ax.legend(loc="best")
     boxes(
         axs[1, 1], "solve_time_p99", 1e3, "arbiter solve time, 99th percentile per episode", "[ms]", log=True
