@@ -89,17 +89,11 @@ def _parse_params(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
             node = child
         last = parts[-1]
         if isinstance(value, dict) and isinstance(node.get(last), dict):
-            node[last] = _merged(node[last], value)
+            from harness.suite import _deep_merge  # a suite's override merges the same way
+
+            node[last] = _deep_merge(node[last], value)
         else:
             node[last] = value
-    return out
-
-
-def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """``a`` updated with ``b``, nested mappings merged."""
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
