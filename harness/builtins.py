@@ -38,6 +38,14 @@ BUILTINS: list[tuple[str, str, str, str, bool]] = [
         True,
     ),
     (
+        "user",
+        "joystick",
+        "style_models.joystick:make_joystick",
+        "joystick:<device>: a person at a real stick (Linux joystick API, e.g. joystick:/dev/input/js0), "
+        "with --gui",
+        True,
+    ),
+    (
         "arbiter",
         "passthrough",
         "controllers.passthrough:PassThrough",

@@ -83,8 +83,12 @@ def cmd_generate(args: argparse.Namespace) -> int:
         f"= {len(users) * len(scenes)} episodes",
         file=sys.stderr,
     )
+    if args.gui and args.jobs > 1:
+        raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
+                          expected="1 (the default) with --gui")
     demos = generate(
-        users, scenes, seed=args.seed, jobs=args.jobs, progress=_progress(len(users) * len(scenes))
+        users, scenes, seed=args.seed, jobs=args.jobs, progress=_progress(len(users) * len(scenes)),
+        gui=args.gui, label=args.label,
     )
     manifest = demos.save(args.out, extra={"command": " ".join(sys.argv[1:]) or "demos generate"})
     _print_summary(demos, manifest)
@@ -289,6 +293,9 @@ def add(sub: Any) -> None:
     g.add_argument("--distance", default="4,10", help="start-goal distance range of random scenes [m]")
     g.add_argument("--no-nominal", action="store_true", help="draw every scene at random")
     g.add_argument("--jobs", type=int, default=1, help="worker processes")
+    g.add_argument("--gui", action="store_true", help="drive in the pybullet window at the clock's pace "
+                   "(a person at --users joystick:/dev/input/js0)")
+    g.add_argument("--label", help="the dataset label of the one user (default: from its spec)")
     g.set_defaults(func=cmd_generate)
 
     pp = ds.add_parser("paper", help="the paper's protocol: none and sinusoid, 35 trajectories each")

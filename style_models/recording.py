@@ -407,6 +407,7 @@ class Job:
     seed: int
     rest_tail: float = REST_TAIL
     extra: dict[str, Any] = field(default_factory=dict)
+    gui: bool = False
 
 
 def record(job: Job) -> Episode:
@@ -432,6 +433,8 @@ def record(job: Job) -> Episode:
         user_name=job.user,
         arbiter_name="passthrough",
         user_params=job.params,
+        gui=job.gui,
+        realtime=job.gui,  # a person at the stick drives at the clock's pace
     )
     r = res.record
     if res.log is None or len(res.log) == 0:
@@ -509,6 +512,8 @@ def generate(
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
     rest_tail: float = REST_TAIL,
+    gui: bool = False,
+    label: str | None = None,
 ) -> Demonstrations:
     """Record every user on every scene.
 
@@ -519,6 +524,9 @@ def generate(
         jobs: worker processes (1: in this process).
         progress: called with a note after each episode.
         rest_tail: seconds of rest kept at the goal.
+        gui: drive in the pybullet window at the clock's pace (a person at ``joystick:<device>``); one
+            episode at a time, in this process.
+        label: the dataset label of the one user (default :func:`label_for` of its spec).
 
     Raises:
         ConfigError: a user spec that does not resolve (checked before any run).
@@ -528,8 +536,19 @@ def generate(
     entries = [(u, {}) if isinstance(u, str) else (u[0], dict(u[1])) for u in users]
     for spec, params in entries:
         make_user(spec, params, where=spec)  # fail fast on a bad spec
+    if label is not None and len(entries) != 1:
+        raise ConfigError(f"a label names one user, got {len(entries)}", path="--label", value=label)
+    if gui:
+        from harness.world import gui_unavailable
+
+        if why := gui_unavailable():
+            raise ConfigError(why, path="--gui")
+        jobs = 1
+    labels = {spec: label or label_for(spec) for spec, _ in entries}
     todo = [
-        Job(sc, spec, params, label_for(spec), seed, rest_tail) for spec, params in entries for sc in scenes
+        Job(sc, spec, params, labels[spec], seed, rest_tail, gui=gui)
+        for spec, params in entries
+        for sc in scenes
     ]
     episodes: list[Episode | None] = [None] * len(todo)
     if jobs <= 1:
@@ -551,7 +570,7 @@ def generate(
     info = {
         "generator": "sctest demos generate",
         "seed": int(seed),
-        "users": [{"spec": s, "params": p, "label": label_for(s)} for s, p in entries],
+        "users": [{"spec": s, "params": p, "label": labels[s]} for s, p in entries],
         "scenes_detail": [s.to_dict() for s in scenes],
     }
     return Demonstrations.from_episodes([e for e in episodes if e is not None], dt=dt, info=info)

@@ -1,0 +1,94 @@
+"""``joystick:<device>``: the Linux joystick API read without blocking, a file standing in for the device."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from harness.chair import ChairProfile
+from harness.cli import main
+from harness.errors import ConfigError
+from harness.registry import make_user
+from style_models.joystick import EVENT, JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT
+
+
+def _events(*items: tuple[int, int, int]) -> bytes:
+    """``(type, number, value)`` as struct js_event records."""
+    return b"".join(EVENT.pack(1000 + i, value, kind, number)
+                    for i, (kind, number, value) in enumerate(items))
+
+
+class _Obs:
+    def __init__(self, step: int = 0) -> None:
+        self.step = step
+        self.profile = ChairProfile()
+
+
+def test_the_stick_drives_as_pushed_with_the_latest_position_of_each_axis(tmp_path) -> None:
+    dev = tmp_path / "js0"
+    # the driver's initial state on open, then the stick pushed fully forward and half left
+    dev.write_bytes(_events((JS_EVENT_AXIS | JS_EVENT_INIT, 0, 0), (JS_EVENT_AXIS | JS_EVENT_INIT, 1, 0),
+                            (JS_EVENT_AXIS, 1, -32767), (JS_EVENT_AXIS, 0, -16384), (JS_EVENT_BUTTON, 0, 1)))
+    u = make_user(f"joystick:{dev}")
+    u.reset(None, np.random.default_rng(0))
+    prof = ChairProfile()
+    cmd = u.act(_Obs(0))
+    jy = (16384 / 32767 - 0.05) / 0.95  # the dead zone taken off and the rest rescaled
+    assert cmd.info["jx"] == pytest.approx(1.0) and cmd.info["jy"] == pytest.approx(jy)
+    want = prof.clamp(prof.from_joystick(1.0, jy))
+    assert (cmd.v, cmd.omega) == pytest.approx((want.v, want.omega)) and cmd.v > 0 and cmd.omega > 0
+    # nothing new: the same command; the stick let go to the dead zone: stop
+    assert u.act(_Obs(1)).v == pytest.approx(cmd.v)
+    with open(dev, "ab") as f:
+        f.write(_events((JS_EVENT_AXIS, 1, 1000), (JS_EVENT_AXIS, 0, -800)))
+    stop = u.act(_Obs(2))
+    assert (stop.v, stop.omega, stop.info["jx"], stop.info["jy"]) == (0.0, 0.0, 0.0, 0.0)
+    # pulled back, other axes and inverted settings
+    with open(dev, "ab") as f:
+        f.write(_events((JS_EVENT_AXIS, 1, 32767), (JS_EVENT_AXIS, 3, -32767)))
+    back = u.act(_Obs(3))
+    assert back.info["jx"] == pytest.approx(-1.0) and back.v < 0
+    v = make_user(f"joystick:{dev}", {"forward_axis": 3, "invert_forward": False, "deadzone": 0.0})
+    v.reset(None, np.random.default_rng(0))
+    assert v.act(_Obs(0)).info["jx"] == pytest.approx(-1.0)
+    # a device that fails mid-episode stops the chair and says so
+    os.close(u._fd)
+    fault = u.act(_Obs(4))
+    assert (fault.v, fault.omega) == (0.0, 0.0) and fault.info["joystick_fault"] == 1.0
+    assert u.faults and u.faults[0][0] == 4 and "failed" in u.faults[0][1]
+    u._fd = None
+
+
+def test_a_missing_device_or_parameter_is_a_clear_error(tmp_path, capsys) -> None:
+    with pytest.raises(ConfigError, match=r"cannot open the joystick device '.*nope' \(No such file"):
+        make_user(f"joystick:{tmp_path / 'nope'}")
+    dev = tmp_path / "js0"
+    dev.write_bytes(b"")
+    with pytest.raises(ConfigError, match="deadzon"):
+        make_user(f"joystick:{dev}", {"deadzon": 0.1})
+    rc = main(["run", "scenarios/open_room.yaml", "--user", f"joystick:{tmp_path / 'nope'}"])
+    assert rc == 2 and "cannot open the joystick device" in capsys.readouterr().err
+
+
+def test_a_person_at_the_stick_is_recorded_as_demonstrations(tmp_path, monkeypatch, capsys) -> None:
+    from style_models.recording import draw_scenes, generate
+
+    dev = tmp_path / "js0"
+    dev.write_bytes(_events((JS_EVENT_AXIS, 1, -30000), (JS_EVENT_AXIS, 0, -3000)))  # forward, a little left
+    scenes = draw_scenes(["open_room"], 2, seed=0, n_test=1, nominal=False, distance=(3.0, 4.0))
+    d = generate([f"joystick:{dev}"], scenes, seed=0, label="p07")
+    assert d.labels == ["p07"] and len(d) == 2 and d.info["users"][0]["label"] == "p07"
+    jx, jy = (30000 / 32767 - 0.05) / 0.95, (3000 / 32767 - 0.05) / 0.95
+    for e in d.episodes():
+        np.testing.assert_allclose(e.joystick[1:], np.tile([jx, jy], (len(e) - 1, 1)), atol=1e-12)
+        assert np.linalg.norm(e.pose[-1, :2] - e.pose[0, :2]) > 1.0  # it drove
+    # --gui without a display refuses before anything is driven, naming the flag
+    monkeypatch.delenv("DISPLAY", raising=False)
+    rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--per-user", "1", "--gui",
+               "--out", str(tmp_path / "o"), "--scenarios", "open_room"])
+    assert rc == 2 and "--gui" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--per-user", "1", "--gui", "--jobs", "2",
+               "--out", str(tmp_path / "o")])
+    assert rc == 2 and "one episode at a time" in capsys.readouterr().err
