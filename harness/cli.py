@@ -128,6 +128,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise_config_errors=True,  # a user or arbiter unfit for this scenario is bad input (exit 2)
     )
     rec = res.record
+    # named as a suite names them (blend(alpha=0.5)), so that a report keeps runs of other parameters apart;
+    # the episode's seeds stay those of the plain names
+    from harness.suite import ComponentEntry
+
+    for key, name, params in (("user", args.user, uparams), ("arbiter", args.arbiter, aparams)):
+        if params:
+            rec[key] = ComponentEntry(name=name, params=params).display_label()
     again = ""
     if args.out:
         eid = free_episode_id(args.out, rec["episode_id"])

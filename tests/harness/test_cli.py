@@ -113,6 +113,11 @@ def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path:
     assert a["steplog"] != b["steplog"]
     cmds = [StepLog.load(tmp_path / r["steplog"]).cmd.tolist() for r in (a, b)]
     assert cmds[0] != cmds[1]  # two runs (alpha 0 and 1), two logs
+    # named as a suite names them, so that a report keeps the two apart: two cells
+    from harness.stats import cells_from_records
+
+    assert [r["arbiter"] for r in (a, b)] == ['blend(alpha=0.0,mode="fixed")', 'blend(alpha=1.0,mode="fixed")']
+    assert a["user"] == "planner" and len(cells_from_records([a, b])) == 2
 
 
 def test_json_output_is_strict_json_like_results_jsonl(monkeypatch, capsys) -> None:
