@@ -69,6 +69,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
 import sys
 from bisect import bisect_right
 from collections.abc import Iterator
@@ -213,11 +214,22 @@ def gui_unavailable() -> str | None:
     would end the whole process (exit status 1, its message swallowed with
     its banner) instead of raising.
     """
-    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-        return (
-            "no display to open the pybullet window on (DISPLAY is not set); run without --gui "
-            "(headless; --out DIR keeps the step log), or under a virtual display: xvfb-run -a sctest run ..."
-        )
+    if not sys.platform.startswith("linux"):
+        return None
+    way_out = ("run without --gui (headless; --out DIR keeps the step log), or under a virtual display: "
+               "xvfb-run -a sctest ...")
+    display = os.environ.get("DISPLAY", "")
+    if not display:
+        return f"no display to open the pybullet window on (DISPLAY is not set); {way_out}"
+    m = re.fullmatch(r"(?:unix)?:(\d+)(?:\.\d+)?", display)
+    if m:  # a local display: an X server listens on its socket (a file, or the abstract one)
+        sock = f"/tmp/.X11-unix/X{m.group(1)}"
+        try:
+            listening = sock in open("/proc/net/unix", encoding="ascii", errors="replace").read()
+        except OSError:
+            listening = True  # cannot tell: let pybullet try
+        if not os.path.exists(sock) and not listening:
+            return f"DISPLAY is {display!r} but no X server listens there (no {sock}); {way_out}"
     return None
 
 

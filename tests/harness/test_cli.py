@@ -69,6 +69,14 @@ def test_gui_without_a_display_is_bad_input_with_a_way_out(monkeypatch, capsys) 
     assert "--gui: no display" in err and "DISPLAY is not set" in err and "run without --gui" in err
     with pytest.raises(HarnessError, match="no display"):  # not pybullet ending the process
         World(load_scenario(DOORWAY), rng=np.random.default_rng(0), gui=True)
+    # a local display that no X server serves is caught too; a remote one is left to pybullet
+    from harness.world import gui_unavailable
+
+    monkeypatch.setenv("DISPLAY", ":4711")
+    assert "DISPLAY is ':4711' but no X server listens there" in gui_unavailable()
+    assert main(["run", DOORWAY, "--gui"]) == EXIT_USAGE and "no X server" in capsys.readouterr().err
+    monkeypatch.setenv("DISPLAY", "otherhost:0")
+    assert gui_unavailable() is None
 
 
 class Boom:
@@ -116,7 +124,8 @@ def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path:
     # named as a suite names them, so that a report keeps the two apart: two cells
     from harness.stats import cells_from_records
 
-    assert [r["arbiter"] for r in (a, b)] == ['blend(alpha=0.0,mode="fixed")', 'blend(alpha=1.0,mode="fixed")']
+    labels = ['blend(alpha=0.0,mode="fixed")', 'blend(alpha=1.0,mode="fixed")']
+    assert [r["arbiter"] for r in (a, b)] == labels
     assert a["user"] == "planner" and len(cells_from_records([a, b])) == 2
 
 
