@@ -86,6 +86,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if args.gui and args.jobs > 1:
         raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
                           expected="1 (the default) with --gui")
+    if args.user_param:
+        from harness.cli import _parse_params
+
+        params = _parse_params(args.user_param, "--user-param")
+        users = [(u, params) for u in users]  # type: ignore[misc]
     demos = generate(
         users, scenes, seed=args.seed, jobs=args.jobs, progress=_progress(len(users) * len(scenes)),
         gui=args.gui, label=args.label,
@@ -296,6 +301,8 @@ def add(sub: Any) -> None:
     g.add_argument("--gui", action="store_true", help="drive in the pybullet window at the clock's pace "
                    "(a person at --users joystick:/dev/input/js0)")
     g.add_argument("--label", help="the dataset label of the one user (default: from its spec)")
+    g.add_argument("--user-param", action="append", metavar="KEY=VALUE",
+                   help="a parameter of every user, the value in YAML (repeatable), e.g. start_button=0")
     g.set_defaults(func=cmd_generate)
 
     pp = ds.add_parser("paper", help="the paper's protocol: none and sinusoid, 35 trajectories each")

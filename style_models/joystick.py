@@ -3,8 +3,8 @@
 For recording a patient's demonstrations in the simulator, or for trying an
 arbiter by hand::
 
-    sctest demos generate --users joystick:/dev/input/js0 --per-user 10 --scenarios office --gui \
-        --out data/p07-sim                         # the person drives 10 scenes in the pybullet window
+    sctest demos generate --users joystick:/dev/input/js0 --user-param start_button=0 --label p07 \
+        --per-user 10 --scenarios office --gui --out data/p07-sim   # 10 scenes in the pybullet window
     sctest run scenarios/doorway.yaml --user joystick:/dev/input/js0 --arbiter cbf_qp --gui
 
 The device is read with the kernel's joystick interface (``/dev/input/js*``:
@@ -51,6 +51,10 @@ class JoystickConfig(BaseModel):
     invert_forward: bool = Field(True, description="pushing the forward axis negative drives forward")
     invert_left: bool = Field(True, description="pushing the turn axis negative turns left")
     deadzone: float = Field(0.05, ge=0.0, lt=1.0, description="deflections below this are 0 (rescaled above)")
+    start_button: int | None = Field(
+        None, ge=0, le=255, description="wait at each episode's start until this button is pressed (none: go)"
+    )
+    start_timeout: float = Field(600.0, gt=0, description="how long to wait for the start button [s]")
 
 
 class JoystickUser:
@@ -73,6 +77,7 @@ class JoystickUser:
                 "need to be in the 'input' group)",
             ) from None
         self._buf = b""
+        self._pressed = False
 
     def __repr__(self) -> str:
         return f"JoystickUser({self.device!r})"
@@ -110,6 +115,8 @@ class JoystickUser:
             _, value, kind, number = EVENT.unpack_from(self._buf, i * EVENT.size)
             if kind & ~JS_EVENT_INIT == JS_EVENT_AXIS:
                 self.axes[number] = value / AXIS_MAX
+            elif kind == JS_EVENT_BUTTON and value and number == self.config.start_button:
+                self._pressed = True  # a real press (not the state the driver reports on open)
         self._buf = self._buf[n * EVENT.size :]
         return None
 
@@ -126,9 +133,33 @@ class JoystickUser:
         return axis(c.forward_axis, c.invert_forward), axis(c.left_axis, c.invert_left)
 
     def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
-        """Start an episode: the events so far only set where the stick is now."""
+        """Start an episode: the events so far only set where the stick is now.
+
+        With ``start_button``, wait until it is pressed (so that a person can
+        get ready between scenes before the episode's clock runs).
+
+        Raises:
+            HarnessError: no press within ``start_timeout`` seconds, or the device failed while waiting.
+        """
+        import time
+
+        from harness.errors import HarnessError
+
         self.faults = []
-        self._drain()
+        why = self._drain()
+        b = self.config.start_button
+        if b is None:
+            return
+        self._pressed = False
+        t0 = time.monotonic()
+        while not self._pressed:
+            if why is not None:
+                raise HarnessError(f"joystick:{self.device}: {why} while waiting for button {b}")
+            if time.monotonic() - t0 > self.config.start_timeout:
+                raise HarnessError(f"joystick:{self.device}: button {b} was not pressed within "
+                                   f"{self.config.start_timeout:g} s of the episode's start")
+            time.sleep(0.02)
+            why = self._drain()
 
     def act(self, obs: Observation) -> Command:
         """This step's command: the latest deflection through the chair profile."""

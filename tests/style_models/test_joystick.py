@@ -11,6 +11,7 @@ from harness.chair import ChairProfile
 from harness.cli import main
 from harness.errors import ConfigError
 from harness.registry import make_user
+from style_models.demos import Demonstrations
 from style_models.joystick import EVENT, JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT
 
 
@@ -84,6 +85,12 @@ def test_a_person_at_the_stick_is_recorded_as_demonstrations(tmp_path, monkeypat
     for e in d.episodes():
         np.testing.assert_allclose(e.joystick[1:], np.tile([jx, jy], (len(e) - 1, 1)), atol=1e-12)
         assert np.linalg.norm(e.pose[-1, :2] - e.pose[0, :2]) > 1.0  # it drove
+    # the command line: a parameter for the user, a label for the person
+    rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--user-param", "deadzone=0.0", "--label",
+               "p07", "--per-user", "1", "--scenarios", "open_room", "--out", str(tmp_path / "cli")])
+    got = Demonstrations.load(tmp_path / "cli")
+    assert rc == 0 and got.labels == ["p07"] and got.info["users"][0]["params"] == {"deadzone": 0.0}
+    np.testing.assert_allclose(got.episode(0).joystick[1], [30000 / 32767, 3000 / 32767], atol=1e-12)
     # --gui without a display refuses before anything is driven, naming the flag
     monkeypatch.delenv("DISPLAY", raising=False)
     rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--per-user", "1", "--gui",
@@ -92,3 +99,29 @@ def test_a_person_at_the_stick_is_recorded_as_demonstrations(tmp_path, monkeypat
     rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--per-user", "1", "--gui", "--jobs", "2",
                "--out", str(tmp_path / "o")])
     assert rc == 2 and "one episode at a time" in capsys.readouterr().err
+
+
+def test_with_a_start_button_each_episode_waits_for_a_press(tmp_path) -> None:
+    import threading
+    import time
+
+    from harness.errors import HarnessError
+
+    dev = tmp_path / "js0"
+    dev.write_bytes(_events((JS_EVENT_BUTTON | JS_EVENT_INIT, 2, 1), (JS_EVENT_BUTTON, 2, 1)))  # before
+    u = make_user(f"joystick:{dev}", {"start_button": 2, "start_timeout": 5.0})
+
+    def press() -> None:
+        time.sleep(0.2)
+        with open(dev, "ab") as f:
+            f.write(_events((JS_EVENT_BUTTON, 1, 1), (JS_EVENT_BUTTON, 2, 0), (JS_EVENT_BUTTON, 2, 1)))
+
+    t = threading.Thread(target=press)
+    t0 = time.monotonic()
+    t.start()
+    u.reset(None, np.random.default_rng(0))  # a press from before the episode does not count
+    t.join()
+    assert time.monotonic() - t0 >= 0.2
+    v = make_user(f"joystick:{dev}", {"start_button": 2, "start_timeout": 0.1})
+    with pytest.raises(HarnessError, match="button 2 was not pressed within 0.1 s"):
+        v.reset(None, np.random.default_rng(0))
