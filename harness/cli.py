@@ -33,6 +33,7 @@ EXTRA_COMMANDS: dict[str, str] = {
     "train": "style_models.lord.cli:add",
     "evaluate-style": "style_models.fidelity.cli:add",
     "check-person": "style_models.fidelity.cli:add_check_person",
+    "compare": "harness.compare:add_command",
 }
 
 
