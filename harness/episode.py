@@ -264,7 +264,7 @@ def run_episode(
             cmd = prof.clamp(acmd)
             world.apply(cmd)
             if realtime:
-                time.sleep(max(0.0, dt - (time.perf_counter() - wall0 - t)))
+                time.sleep(max(0.0, dt - (time.perf_counter() - loop0 - t)))  # from the loop's start
             contact = bool(world.last_contact)
             rec.add(
                 t=t,

@@ -226,3 +226,21 @@ def test_cli_exit_code_one_when_a_criterion_fails(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f)], capture_output=True, text=True)
     assert r.returncode == 1, r.stdout + r.stderr
     assert "Verdict: FAIL" in r.stdout and "success" in r.stdout
+
+
+def test_a_realtime_episode_keeps_the_clocks_pace_after_a_wait_before_its_loop() -> None:
+    # a user whose reset waits (a person getting ready at a joystick's start button): the loop must not
+    # race to catch the wait up, or the person could not steer
+    import time
+
+    class SlowStart(StraightUser):
+        def reset(self, scenario, rng) -> None:
+            time.sleep(0.6)
+
+    sc = scenario_from_text(WALL_ROOM, file="wall.yaml", check=False)
+    sc = sc.model_copy(update={"time_limit": 1.0})
+    res = run_episode(sc, SlowStart(), make_arbiter("passthrough"), seed=0, user_name="u",
+                      arbiter_name="passthrough", realtime=True)
+    t = res.record["timings"]
+    steps = len(res.log)
+    assert steps >= 9 and t["loop_s"] >= 0.9 * (steps - 1) * sc.dt, (steps, t)
