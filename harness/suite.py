@@ -485,33 +485,43 @@ def _resolve_components(
     return out
 
 
-def _try_users_on(users: list[ComponentRef], scenarios: list[ScenarioEntry], file: str | None,
-                  lines: dict) -> None:
-    """Reset each user once on each scenario: parameters that do not suit a scenario are bad input now.
+def _try_users_on(suite: Suite, file: str | None, lines: dict) -> None:
+    """Reset each user once on each scenario it meets in a cell: parameters unfit for one are bad input now.
 
     A tremor band above the Nyquist frequency of a scenario's control rate,
     say, raises its ConfigError in the user's ``reset``; without this every
-    episode of that user and scenario would be recorded as an error. A reset
-    costs under a millisecond for the built-in users; errors other than
-    ConfigError are left to the episodes, which record them.
+    episode of that user and scenario would be recorded as an error. Only the
+    (scenario, user) pairs of the cells that pass the filters are tried; a
+    reset costs under a millisecond for the built-in users. A user whose
+    reset waits for a person (``reset_waits``, a joystick with a start
+    button) is not tried; errors other than ConfigError are left to the
+    episodes, which record them.
     """
     import numpy as np
 
     from harness.registry import make
 
-    built = [(sc.name, sc.build()) for sc in scenarios]
-    for i, ref in enumerate(users):
+    pairs: dict[str, list[ScenarioEntry]] = {}
+    for sc, u, _ in suite.cells():
+        if sc not in pairs.setdefault(u.label, []):
+            pairs[u.label].append(sc)
+    for i, ref in enumerate(suite.users):
+        if ref.label not in pairs:
+            continue
         user = make("user", ref.name, ref.params, where=f"users[{i}].params")
-        for name, sc in built:
+        if getattr(user, "reset_waits", False):
+            continue
+        for entry in pairs[ref.label]:
             try:
-                user.reset(sc, np.random.default_rng(0))
+                user.reset(entry.build(), np.random.default_rng(0))
             except ConfigError as err:
                 raise ConfigError(
-                    f"user {ref.label!r} cannot drive scenario {name!r}: {err.reason}",
+                    f"user {ref.label!r} cannot drive scenario {entry.name!r}: {err.reason}",
                     file=file,
                     line=lines.get(("users", i, "name")) or lines.get(("users", i)),
-                    path=err.path or f"users[{i}].params",
+                    path=f"users[{i}].params" + (f" ({err.path})" if err.path else ""),
                     value=err.value,
+                    expected=err.expected,
                 ) from None
             except Exception:  # noqa: BLE001 (a component's bug: the episodes record it)
                 pass
@@ -542,14 +552,14 @@ def suite_from_text(
     root = Path(base) if base is not None else (Path(file).parent if file else Path.cwd())
     scenarios = _resolve_scenarios(spec, root, file, lines, check)
     users = _resolve_components("user", spec.users, root, file, lines, build)
-    if build:
-        _try_users_on(users, scenarios, file, lines)
     arbiters = _resolve_components("arbiter", spec.arbiters, root, file, lines, build)
     suite = Suite(spec=spec, source=file, scenarios=scenarios, users=users, arbiters=arbiters)
     if not suite.cells():
         raise ConfigError(
             "the filters leave no cell to run", file=file, line=lines.get(("filters",)), path="filters"
         )
+    if build:
+        _try_users_on(suite, file, lines)
     return suite
 
 

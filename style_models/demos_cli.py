@@ -97,6 +97,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     )
     manifest = demos.save(args.out, extra={"command": " ".join(sys.argv[1:]) or "demos generate"})
     _print_summary(demos, manifest)
+    if demos.info.get("stopped"):
+        print(f"{demos.info['stopped']}; the {len(demos)} recorded are saved in {args.out}", file=sys.stderr)
+        return 1
     return 0
 
 

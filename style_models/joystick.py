@@ -17,9 +17,9 @@ is forward and axis 0 pushed left (negative) is left (``forward_axis``,
 around the centre. The command is the chair profile's mapping of the
 deflection, clamped to its limits, with the deflection in ``Command.info``
 (``jx``, ``jy``), so a recording keeps exactly what the person did. A device
-that stops answering (unplugged) stops the chair and is listed in
-``user.faults``; one that cannot be opened is a ConfigError when the user
-is made.
+that stops answering (unplugged) ends the episode as an error (recorded as
+such, never as a person who stopped; also listed in ``user.faults``); one
+that cannot be opened is a ConfigError when the user is made.
 """
 
 from __future__ import annotations
@@ -81,6 +81,11 @@ class JoystickUser:
 
     def __repr__(self) -> str:
         return f"JoystickUser({self.device!r})"
+
+    @property
+    def reset_waits(self) -> bool:
+        """Whether ``reset`` waits for a person (a start button): a suite's load check does not try it."""
+        return self.config.start_button is not None
 
     def close(self) -> None:
         """Close the device."""
@@ -164,10 +169,12 @@ class JoystickUser:
     def act(self, obs: Observation) -> Command:
         """This step's command: the latest deflection through the chair profile."""
         why = self._drain()
-        if why is not None:
+        if why is not None:  # the episode ends as an error (recorded), not as a person who stopped
+            from harness.errors import EpisodeError
+
             self.faults.append((int(obs.step), why))
             self.axes = {}
-            return Command(0.0, 0.0, {"jx": 0.0, "jy": 0.0, "joystick_fault": 1.0})
+            raise EpisodeError(f"joystick:{self.device}: {why} at step {int(obs.step)}")
         jx, jy = self.deflection()
         cmd = obs.profile.clamp(obs.profile.from_joystick(jx, jy))
         return Command(cmd.v, cmd.omega, {"jx": jx, "jy": jy})

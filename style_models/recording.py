@@ -525,7 +525,9 @@ def generate(
         progress: called with a note after each episode.
         rest_tail: seconds of rest kept at the goal.
         gui: drive in the pybullet window at the clock's pace (a person at ``joystick:<device>``); one
-            episode at a time, in this process.
+            episode at a time, in this process. A scene that fails or is interrupted (Ctrl-C) after the
+            first ends the session: the episodes recorded so far are returned, ``info["stopped"]``
+            saying why.
         label: the dataset label of the one user (default :func:`label_for` of its spec).
 
     Raises:
@@ -551,9 +553,18 @@ def generate(
         for sc in scenes
     ]
     episodes: list[Episode | None] = [None] * len(todo)
+    stopped = ""
     if jobs <= 1:
         for i, job in enumerate(todo):
-            episodes[i] = record(job)
+            try:
+                episodes[i] = record(job)
+            except (Exception, KeyboardInterrupt) as e:
+                if not gui or i == 0:
+                    raise
+                # a person's session: keep what they drove (the caller saves it) instead of losing it all
+                stopped = (f"stopped at scene {job.scene.id} ({i} of {len(todo)} recorded): "
+                           f"{type(e).__name__}: {e}")
+                break
             if progress:
                 progress(f"{job.label} @ {job.scene.id}: {episodes[i].end_reason}")  # type: ignore[union-attr]
     else:
@@ -573,4 +584,8 @@ def generate(
         "users": [{"spec": s, "params": p, "label": labels[s]} for s, p in entries],
         "scenes_detail": [s.to_dict() for s in scenes],
     }
+    if stopped:
+        done = {e.scene for e in episodes if e is not None}
+        info["scenes_detail"] = [s.to_dict() for s in scenes if s.id in done]
+        info["stopped"] = stopped
     return Demonstrations.from_episodes([e for e in episodes if e is not None], dt=dt, info=info)

@@ -171,9 +171,12 @@ def test_a_user_whose_parameters_do_not_suit_a_scenario_fails_at_load(scen):
         _suite(scen, BASE.replace("users: [planner]", users), build=True)
     msg = str(e.value)
     assert "suite.yaml:3" in msg and "user 'fast' cannot drive scenario 'room_a'" in msg and "Nyquist" in msg
-    # a band below it loads
+    assert "users[1].params (tremor.band)" in msg and "expected" in msg
+    # a band below it loads, and so does the unfit user when the filters keep it off that scenario
     ok = users.replace("[4.0, 6.0]", "[3.0, 3.5]")
     assert len(_suite(scen, BASE.replace("users: [planner]", ok), build=True).users) == 2
+    off = BASE.replace("users: [planner]", users) + "filters: {exclude: [{user: fast}]}\n"
+    assert [u.label for _, u, _ in _suite(scen, off, build=True).cells()] == ["planner"]
 
 
 def test_a_suite_must_be_a_mapping():

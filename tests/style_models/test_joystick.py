@@ -54,10 +54,12 @@ def test_the_stick_drives_as_pushed_with_the_latest_position_of_each_axis(tmp_pa
     v = make_user(f"joystick:{dev}", {"forward_axis": 3, "invert_forward": False, "deadzone": 0.0})
     v.reset(None, np.random.default_rng(0))
     assert v.act(_Obs(0)).info["jx"] == pytest.approx(-1.0)
-    # a device that fails mid-episode stops the chair and says so
+    # a device that fails mid-episode ends it as an error, which the episode records
+    from harness.errors import EpisodeError
+
     os.close(u._fd)
-    fault = u.act(_Obs(4))
-    assert (fault.v, fault.omega) == (0.0, 0.0) and fault.info["joystick_fault"] == 1.0
+    with pytest.raises(EpisodeError, match="failed .* at step 4"):
+        u.act(_Obs(4))
     assert u.faults and u.faults[0][0] == 4 and "failed" in u.faults[0][1]
     u._fd = None
 
@@ -125,3 +127,47 @@ def test_with_a_start_button_each_episode_waits_for_a_press(tmp_path) -> None:
     v = make_user(f"joystick:{dev}", {"start_button": 2, "start_timeout": 0.1})
     with pytest.raises(HarnessError, match="button 2 was not pressed within 0.1 s"):
         v.reset(None, np.random.default_rng(0))
+
+
+def test_a_suite_with_a_waiting_joystick_loads_without_waiting(tmp_path) -> None:
+    import time
+
+    from harness.suite import suite_from_text
+    from style_models.recording import ROOT
+
+    dev = tmp_path / "js0"
+    dev.write_bytes(b"")
+    text = (f"name: j\nscenarios: [{ROOT / 'scenarios' / 'doorway.yaml'}]\n"
+            f"users: [{{name: 'joystick:{dev}', params: {{start_button: 0}}}}]\narbiters: [passthrough]\n")
+    t0 = time.monotonic()
+    suite = suite_from_text(text, file=str(tmp_path / "s.yaml"), check=False, build=True)
+    assert len(suite.cells()) == 1 and time.monotonic() - t0 < 5.0
+
+
+def test_a_gui_session_cut_short_keeps_what_was_driven(tmp_path, monkeypatch) -> None:
+    import dataclasses
+
+    import harness.world
+    from style_models import recording
+    from style_models.recording import draw_scenes, generate
+
+    dev = tmp_path / "js0"
+    dev.write_bytes(_events((JS_EVENT_AXIS, 1, -30000)))
+    scenes = draw_scenes(["open_room"], 3, seed=0, n_test=1, nominal=False, distance=(3.0, 4.0))
+    real = recording.record
+    calls = []
+
+    def record(job):  # the window itself cannot open here: drive headless, then the person presses Ctrl-C
+        calls.append(job.gui)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(dataclasses.replace(job, gui=False))
+
+    monkeypatch.setattr(recording, "record", record)
+    monkeypatch.setattr(harness.world, "gui_unavailable", lambda: None)
+    d = generate([f"joystick:{dev}"], scenes, seed=0, gui=True, label="p07")
+    assert calls == [True, True] and len(d) == 1 and d.scene.tolist() == [scenes[0].id]
+    assert "stopped at scene" in d.info["stopped"] and "1 of 3 recorded" in d.info["stopped"]
+    assert [s["id"] for s in d.info["scenes_detail"]] == [scenes[0].id]
+    d.save(tmp_path / "kept")  # what the command line does before it exits 1
+    assert len(Demonstrations.load(tmp_path / "kept")) == 1
