@@ -136,6 +136,17 @@ def import_string(target: str, *, kind: str = "component") -> Any:
         else:
             why = f"cannot import module {mod_name!r}: it imports {missing!r}, which is not installed"
         raise UnknownComponentError(kind, target, names, reason=why) from None
+    except Exception as e:  # the plug-in's own module failed to import (a SyntaxError, a bad import, ...)
+        import traceback
+
+        frames = traceback.extract_tb(e.__traceback__)
+        at = ""
+        if isinstance(e, SyntaxError) and e.filename:
+            at = f" at {e.filename}:{e.lineno}"
+        elif frames:
+            at = f" at {frames[-1].filename}:{frames[-1].lineno}"
+        why = f"importing module {mod_name!r} raised {type(e).__name__}: {e}{at}"
+        raise UnknownComponentError(kind, target, names, reason=why) from None
     obj: Any = mod
     where = mod_name
     for part in attr.split("."):

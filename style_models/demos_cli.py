@@ -192,7 +192,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     """Import CSV files or bags as a dataset."""
     from style_models.importers import import_files
 
-    goal = _floats(args.goal, 3, "--goal") if args.goal else None
+    goal = ("last" if args.goal.strip() == "last" else _floats(args.goal, 3, "--goal")) if args.goal else None
     axes = tuple(int(v) for v in _floats(args.joy_axes, 2, "--joy-axes"))
     demos = import_files(
         args.files,
@@ -320,8 +320,9 @@ def add(sub: Any) -> None:
     im.add_argument("--label", required=True, help="the person who drove them")
     im.add_argument("--out", required=True)
     im.add_argument("--format", choices=("auto", "csv", "bag"), default="auto")
-    im.add_argument("--scenario", help="scenario whose map recomputes missing plans (and gives goal, chair)")
-    im.add_argument("--goal", help="goal pose x,y,theta")
+    im.add_argument("--scenario", help="scenario whose map recomputes missing plans and gives the chair "
+                    "(and the goal, without --goal or a whole recorded plan); every recording a scene on it")
+    im.add_argument("--goal", help="goal pose x,y,theta, or 'last': each recording's last pose")
     im.add_argument("--dt", type=float, help="control period to resample to [s]")
     im.add_argument("--split", choices=("train", "test"), default="train", help="the split of FILES")
     im.add_argument("--held-out", nargs="+", metavar="FILE", default=None,

@@ -663,7 +663,7 @@ def import_files(
     fmt: str = "auto",
     dt: float | None = None,
     scenario: str | Path | None = None,
-    goal: Sequence[float] | None = None,
+    goal: Sequence[float] | str | None = None,
     split: str = "train",
     held_out: Sequence[str | Path] = (),
     pose_topic: str = "/odom",
@@ -682,8 +682,11 @@ def import_files(
         dt: control period to resample to [s] (default: the scenario's, else 0.1).
         scenario: a scenario file whose map recomputes missing plans and whose
             goal and chair profile are used.
-        goal: the goal pose ``[x, y, theta]`` (default: the end of the last
-            recorded plan, else the scenario's, else the last pose).
+        goal: the goal pose ``[x, y, theta]``, or ``"last"`` for each recording's
+            last pose (recordings that end where the person was going); default:
+            the end of the last recorded plan when that is a whole plan (not the
+            10-point look-ahead, whose end lies 18 cm ahead of the chair), else the
+            scenario's goal, else the end of the look-ahead, else the last pose.
         split: the split every file of ``files`` goes to.
         held_out: more files of the same person, imported into the ``test``
             split (held-out recordings, as ``sctest check-person`` compares with).
@@ -732,7 +735,13 @@ def import_files(
                 f"unknown format {fmt!r}", file=f, field="format", value=fmt, expected="csv, bag or auto"
             )
         fr = frames_from_series(s, file=f, dt=dt, profile=prof, planner=planner)
-        if goal is not None:
+        whole_plan = s.plans is not None and not all(_is_paper_plan(np.asarray(p)) for p in s.plans[-1:])
+        if isinstance(goal, str):
+            if goal != "last":
+                raise DemoDataError("unknown goal", file=f, field="goal", value=goal,
+                                    expected="x,y,theta or 'last' (each recording's last pose)")
+            g = fr["pose"][-1].copy()
+        elif goal is not None:
             g = np.asarray(goal, dtype=float)
             if g.shape != (3,):
                 raise DemoDataError(
@@ -742,10 +751,12 @@ def import_files(
                     value=list(goal),
                     expected="[x, y, theta]",
                 )
-        elif s.plans is not None:  # where the recorded plan led: this recording's own goal
+        elif whole_plan:  # a recorded global plan ends where this recording was going
             g = np.array([*s.plans[-1][-1], fr["pose"][-1, 2]])
         elif sc is not None:
             g = sc.goal.as_array()
+        elif s.plans is not None:  # the 10-point look-ahead: its end is only near the goal at the end
+            g = np.array([*s.plans[-1][-1], fr["pose"][-1, 2]])
         else:
             g = fr["pose"][-1].copy()
         sid, n = f.stem, 1

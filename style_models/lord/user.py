@@ -107,12 +107,23 @@ def _params(params: Mapping[str, Any] | None, where: str) -> LordParams:
 
 
 def first_k(demos: Any, k: int) -> Any:
-    """The ``k`` demonstrations a new person's code is found from.
+    """The ``k`` demonstrations a new person's code is found from: the first ``k`` of its train split.
 
-    The first ``k`` of its train split (of all its episodes when the split has fewer).
+    Held-out (``test``) recordings are kept out, so that a check against them
+    (``sctest check-person``) compares with recordings the code never saw;
+    only a dataset without any train recording is taken whole.
+
+    Raises:
+        ConfigError: ``k`` larger than the train split (when there is one).
     """
     train = np.flatnonzero(demos.split == "train")
-    chosen = (train if len(train) >= k else np.arange(len(demos)))[:k]
+    if 0 < len(train) < k:
+        raise ConfigError(
+            f"k = {k} demonstrations asked for, the person has {len(train)} train recording(s) (and "
+            f"{len(demos) - len(train)} held out, which a new person's code is never fitted on)",
+            path="k", value=k, expected=f"k <= {len(train)}, e.g. {{k: {len(train)}}}",
+        )
+    chosen = (train if len(train) else np.arange(len(demos)))[:k]
     return demos.select(np.isin(np.arange(len(demos)), chosen))
 
 

@@ -91,6 +91,13 @@ def test_import_string_failures_say_what_failed_and_list_the_builtins(tmp_path, 
         registry.make_arbiter("needs_dep_mod:A")
     with pytest.raises(UnknownComponentError, match="not an import string"):
         registry.import_string("myloop", kind="episode function")
+    # a plug-in module of its own that fails to import: what it raised and where, not a traceback
+    (tmp_path / "bad_name_mod.py").write_text("from os import no_such_name_xyz\nclass A: ...\n")
+    (tmp_path / "bad_syntax_mod.py").write_text("class A(:\n")
+    with pytest.raises(UnknownComponentError, match=r"raised ImportError: cannot import .*bad_name_mod.py:1"):
+        registry.make_arbiter("bad_name_mod:A")
+    with pytest.raises(UnknownComponentError, match=r"raised SyntaxError: .*bad_syntax_mod.py:1; known"):
+        registry.make_arbiter("bad_syntax_mod:A")
 
 
 def test_unknown_name_without_suggestion_is_punctuated() -> None:

@@ -759,7 +759,7 @@ def _patient(demos_dir, tmp_path, train_from: str, held_from: str, label: str = 
             write_csv(e, f)
             files[split].append(f)
     out = tmp_path / f"patient-{train_from}-{held_from}{'' if scenario else '-bare'}"
-    import_files(files["train"], label=label, held_out=files["test"],
+    import_files(files["train"], label=label, held_out=files["test"], goal="last",
                  scenario=ROOT / "scenarios" / "open_room.yaml" if scenario else None).save(out)
     return out
 
@@ -863,6 +863,11 @@ def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_di
         check_person(model_dir, true, tmp_path / "o", compare=["nobody"], **kw)
     rc = main(["check-person", str(model_dir), "--demos", str(demos_dir), "--out", str(tmp_path / "o")])
     assert rc == 2 and "pick one with --label" in capsys.readouterr().err
+    # lord:demos= itself never fits a code on held-out recordings: more K than train recordings is an error
+    from harness.registry import make_user
+
+    with pytest.raises(ConfigError, match=r"k = 7 demonstrations asked for, the person has 6 train"):
+        make_user(f"lord:demos={true}", {"model": str(model_dir), "k": 7})
     rc = main(["check-person", str(model_dir), "--demos", str(true), "--out", str(tmp_path / "o"),
                "--label", "q"])
     assert rc == 2 and "no recordings of 'q'" in capsys.readouterr().err

@@ -11,7 +11,7 @@ import sm_data
 
 from harness.errors import DataError
 from style_models.demos import Demonstrations
-from style_models.importers import DemoDataError, import_files, write_csv
+from style_models.importers import DemoDataError, _is_paper_plan, import_files, write_csv
 
 FIELDS = ("t", "pose", "plan", "joystick", "command", "velocity")
 
@@ -340,7 +340,7 @@ def test_with_a_scenario_each_recording_becomes_a_drivable_scene_and_held_out_go
     for e, f in zip(eps, files, strict=True):
         write_csv(e, f)
     scenario = ROOT / "scenarios" / "open_room.yaml"
-    d = import_files(files[:2], label="p", scenario=scenario, held_out=files[2:])
+    d = import_files(files[:2], label="p", scenario=scenario, held_out=files[2:], goal="last")
     # one scene per recording, the second file of a stem named apart, the held-out one in the test split
     assert d.scene.tolist() == ["run", "run~2", "late"] and d.split.tolist() == ["train", "train", "test"]
     train, test = scenes_of(d, "train"), scenes_of(d, "test")
@@ -348,14 +348,27 @@ def test_with_a_scenario_each_recording_becomes_a_drivable_scene_and_held_out_go
     for s, e in zip(train + test, eps, strict=True):
         np.testing.assert_allclose(s.start, e.pose[0], atol=1e-12)
         assert Path(s.scenario) == scenario.resolve() and s.kind == "recorded"
-        # the goal is where the recorded plan led, not the scenario's own goal
-        np.testing.assert_allclose(s.goal[:2], e.plan[-1][-1], atol=1e-12)
+        np.testing.assert_allclose(s.goal, e.pose[-1], atol=1e-12)  # --goal last: where each one ended
         assert s.path_length == pytest.approx(float(np.sum(np.hypot(*np.diff(e.pose[:, :2], axis=0).T))))
     # saved and loaded, the scenes come back (the manifest keeps them)
     d.save(tmp_path / "ds")
     assert [s.id for s in scenes_of(Demonstrations.load(tmp_path / "ds"), "test")] == ["late"]
     # without a scenario there is no map to drive on: no scenes
     assert "scenes_detail" not in import_files(files[:1], label="p").info
+    # the goal: the 10-point look-ahead's end lies just ahead of the chair, so the scenario's goal wins over
+    # it; a whole recorded plan's end is this recording's own goal and wins over the scenario's
+    from harness.scenario import load_scenario
+
+    assert _is_paper_plan(eps[0].plan[-1])
+    g = import_files(files[:1], label="p", scenario=scenario).goal[0]
+    np.testing.assert_allclose(g, load_scenario(scenario, check=False).goal.as_array())
+    whole = tmp_path / "whole.csv"
+    rows = ["t,x,y,theta,plan_0_x,plan_0_y,plan_1_x,plan_1_y,plan_2_x,plan_2_y"] + [
+        f"{0.1 * k:.1f},{1.0 + 0.05 * k},1.0,0.0,{1.0 + 0.05 * k},1.0,4.0,1.0,6.5,2.5" for k in range(30)]
+    whole.write_text("\n".join(rows) + "\n")
+    np.testing.assert_allclose(import_files([whole], label="p", scenario=scenario).goal[0][:2], [6.5, 2.5])
+    with pytest.raises(DataError, match="unknown goal"):
+        import_files(files[:1], label="p", goal="first")
     with pytest.raises(DataError, match="unknown split"):
         import_files(files[:1], label="p", split="val")
 
