@@ -225,7 +225,9 @@ def gui_unavailable() -> str | None:
     if m:  # a local display: an X server listens on its socket (a file, or the abstract one)
         sock = f"/tmp/.X11-unix/X{m.group(1)}"
         try:
-            listening = sock in open("/proc/net/unix", encoding="ascii", errors="replace").read()
+            with open("/proc/net/unix", encoding="ascii", errors="replace") as fh:
+                names = {line.split()[-1] for line in fh if line.strip()}
+            listening = sock in names or f"@{sock}" in names
         except OSError:
             listening = True  # cannot tell: let pybullet try
         if not os.path.exists(sock) and not listening:

@@ -69,6 +69,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from style_models.recording import DEFAULT_SCENARIOS, draw_scenes, generate
 
     users = _users(args.users)
+    if args.gui and args.jobs > 1:
+        raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
+                          expected="1 (the default) with --gui")
     scenarios = [s.strip() for s in args.scenarios.split(",")] if args.scenarios else list(DEFAULT_SCENARIOS)
     scenes = draw_scenes(
         scenarios,
@@ -83,9 +86,6 @@ def cmd_generate(args: argparse.Namespace) -> int:
         f"= {len(users) * len(scenes)} episodes",
         file=sys.stderr,
     )
-    if args.gui and args.jobs > 1:
-        raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
-                          expected="1 (the default) with --gui")
     if args.user_param:
         from harness.cli import _parse_params
 

@@ -710,6 +710,10 @@ def import_files(
         raise DataError("no file to import")
     if split not in ("train", "test"):
         raise DataError(f"unknown split {split!r}; expected train or test")
+    both = sorted({str(Path(f).resolve()) for f in files} & {str(Path(f).resolve()) for f in held_out})
+    if both:
+        raise DataError(f"{both[0]}: given as a train file and as a held-out one; a recording is one or "
+                        "the other (held-out recordings are never fitted on)")
     sc = load_scenario(scenario, check=False) if scenario else None
     prof = sc.chair if sc is not None else ChairProfile()
     dt = float(dt) if dt else (sc.dt if sc is not None else 0.1)

@@ -197,6 +197,9 @@ def check_person(
         raise ConfigError("K must be >= 1", path="--k", value=ks, expected="e.g. 1,3")
     if seeds < 1:
         raise ConfigError("need at least one seed", path="--seeds", value=seeds, expected=">= 1")
+    if window < 8:
+        raise ConfigError("windows that short show no style", path="--window", value=window,
+                          expected=">= 8 frames (default 64)")
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise ConfigError(

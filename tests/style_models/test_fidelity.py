@@ -859,6 +859,8 @@ def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_di
         check_person(model_dir, only_train, tmp_path / "o", **kw)
     with pytest.raises(ConfigError, match="has 6 train recording"):
         check_person(model_dir, true, tmp_path / "o", **{**kw, "ks": (1, 10)})
+    with pytest.raises(ConfigError, match="windows that short"):
+        check_person(model_dir, true, tmp_path / "o", **{**kw, "window": 4})
     with pytest.raises(ConfigError, match="--compare nobody: not a built-in person"):
         check_person(model_dir, true, tmp_path / "o", compare=["nobody"], **kw)
     rc = main(["check-person", str(model_dir), "--demos", str(demos_dir), "--out", str(tmp_path / "o")])

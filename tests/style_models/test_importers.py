@@ -369,6 +369,8 @@ def test_with_a_scenario_each_recording_becomes_a_drivable_scene_and_held_out_go
     np.testing.assert_allclose(import_files([whole], label="p", scenario=scenario).goal[0][:2], [6.5, 2.5])
     with pytest.raises(DataError, match="unknown goal"):
         import_files(files[:1], label="p", goal="first")
+    with pytest.raises(DataError, match="given as a train file and as a held-out one"):
+        import_files(files[:2], label="p", held_out=files[1:2])
     with pytest.raises(DataError, match="unknown split"):
         import_files(files[:1], label="p", split="val")
 
