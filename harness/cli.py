@@ -115,13 +115,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     aparams = _parse_params(args.arbiter_param, "--arbiter-param")
     user = make_user(args.user, uparams, where="--user")
     arbiter = make_arbiter(args.arbiter, aparams, where="--arbiter")
+    # named as a suite names them (blend(alpha=0.5)): a report keeps runs of other parameters apart, and the
+    # episode is the one a batch runs for that label and seed (its seeds come from the names)
+    from harness.suite import ComponentEntry
+
+    ulabel = ComponentEntry(name=args.user, params=uparams).display_label()
+    alabel = ComponentEntry(name=args.arbiter, params=aparams).display_label()
     res = run_episode(
         scenario,
         user,
         arbiter,
         seed=args.seed,
-        user_name=args.user,
-        arbiter_name=args.arbiter,
+        user_name=ulabel,
+        arbiter_name=alabel,
         user_params=uparams,
         arbiter_params=aparams,
         gui=args.gui,
@@ -129,13 +135,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise_config_errors=True,  # a user or arbiter unfit for this scenario is bad input (exit 2)
     )
     rec = res.record
-    # named as a suite names them (blend(alpha=0.5)), so that a report keeps runs of other parameters apart;
-    # the episode's seeds stay those of the plain names
-    from harness.suite import ComponentEntry
-
-    for key, name, params in (("user", args.user, uparams), ("arbiter", args.arbiter, aparams)):
-        if params:
-            rec[key] = ComponentEntry(name=name, params=params).display_label()
     again = ""
     if args.out:
         eid = free_episode_id(args.out, rec["episode_id"])

@@ -107,26 +107,45 @@ def test_run_help_shows_the_defaults(capsys) -> None:
 
 def test_running_again_into_the_same_out_keeps_the_first_runs_step_log(tmp_path: Path, capsys) -> None:
     from harness.results import read_results
-    from harness.steplog import StepLog
+    from harness.stats import cells_from_records
 
     argv = ["run", DOORWAY, "--arbiter", "blend", "--arbiter-param", "mode=fixed", "--out", str(tmp_path)]
     assert main(argv + ["--arbiter-param", "alpha=0.0"]) == 0
     first = read_results(tmp_path)[0]
     first_log = (tmp_path / first["steplog"]).read_bytes()
-    assert main(argv + ["--arbiter-param", "alpha=1.0"]) in (0, 1)
+    (tmp_path / first["steplog"]).touch()  # the second run must not write over it
+    assert main(argv + ["--arbiter-param", "alpha=0.0"]) == 0
     assert "already held" in capsys.readouterr().out
     a, b = read_results(tmp_path)
     assert a == first and b["episode_id"] == first["episode_id"] + "-2"
-    assert (tmp_path / a["steplog"]).read_bytes() == first_log
-    assert a["steplog"] != b["steplog"]
-    cmds = [StepLog.load(tmp_path / r["steplog"]).cmd.tolist() for r in (a, b)]
-    assert cmds[0] != cmds[1]  # two runs (alpha 0 and 1), two logs
-    # named as a suite names them, so that a report keeps the two apart: two cells
-    from harness.stats import cells_from_records
-
+    assert (tmp_path / a["steplog"]).read_bytes() == first_log and a["steplog"] != b["steplog"]
+    # other parameters: another episode, named as a suite names it, so that a report keeps them apart
+    assert main(argv + ["--arbiter-param", "alpha=1.0"]) in (0, 1)
+    c = read_results(tmp_path)[2]
+    assert c["episode_id"] != first["episode_id"] and "already held" not in capsys.readouterr().out
     labels = ['blend(alpha=0.0,mode="fixed")', 'blend(alpha=1.0,mode="fixed")']
-    assert [r["arbiter"] for r in (a, b)] == labels
-    assert a["user"] == "planner" and len(cells_from_records([a, b])) == 2
+    assert [r["arbiter"] for r in (a, c)] == labels
+    assert a["user"] == "planner" and len(cells_from_records([a, b, c])) == 2
+
+
+def test_a_run_is_the_episode_a_batch_runs_for_that_label_and_seed(tmp_path) -> None:
+    from harness.batch import run_suite
+    from harness.results import read_results
+    from harness.stats import TIMING_METRICS
+
+    argv = ["run", DOORWAY, "--user", "synthetic:tremor", "--user-param", "band=[3.0, 3.5]", "--arbiter",
+            "blend", "--arbiter-param", "alpha=0.3", "--seed", "2", "--out", str(tmp_path / "run")]
+    assert main(argv) in (0, 1)
+    suite = tmp_path / "s.yaml"
+    suite.write_text(f"name: s\nscenarios: [{DOORWAY}]\n"
+                     "users: [{name: synthetic:tremor, params: {band: [3.0, 3.5]}}]\n"
+                     "arbiters: [{name: blend, params: {alpha: 0.3}}]\nseeds: [2]\n")
+    run_suite(suite, tmp_path / "batch", executor="serial", progress=False)
+    (r,), (b,) = read_results(tmp_path / "run"), read_results(tmp_path / "batch")
+    assert (r["user"], r["arbiter"]) == (b["user"], b["arbiter"]) == ("synthetic:tremor(band=[3.0, 3.5])",
+                                                                    "blend(alpha=0.3)")
+    same = {k: v for k, v in r["metrics"].items() if k not in TIMING_METRICS}
+    assert same == {k: v for k, v in b["metrics"].items() if k not in TIMING_METRICS}
 
 
 def test_json_output_is_strict_json_like_results_jsonl(monkeypatch, capsys) -> None:
