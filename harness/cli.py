@@ -114,6 +114,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     uparams = _parse_params(args.user_param, "--user-param")
     aparams = _parse_params(args.arbiter_param, "--arbiter-param")
     user = make_user(args.user, uparams, where="--user")
+    if args.user.startswith("joystick:") and not args.gui:
+        print("sctest: note: a joystick user without --gui drives blind and as fast as the simulator runs; "
+              "add --gui to drive at the clock's pace in the window", file=sys.stderr)
     arbiter = make_arbiter(args.arbiter, aparams, where="--arbiter")
     # named as a suite names them (blend(alpha=0.5)): a report keeps runs of other parameters apart, and the
     # episode is the one a batch runs for that label and seed (its seeds come from the names)
@@ -254,6 +257,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except HarnessError as e:
         print(f"sctest: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except (IsADirectoryError, NotADirectoryError, FileExistsError, PermissionError) as e:
+        # an output path that cannot be written (a directory given for a file, a file for a directory, no
+        # permission): bad input, with the path, not a traceback (and not exit 1, which says "a check failed")
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"sctest: error: {where}{e.strerror or e}; give a path that can be written", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("sctest: interrupted", file=sys.stderr)

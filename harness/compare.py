@@ -10,9 +10,10 @@ Cells (scenario, user, arbiter) are matched by their labels. For each
 matched cell and each rate (success, collision, pass, error) the change is
 tested:
 
-* *paired*, when every episode id of the cell is in both runs (the same
-  suite and seeds): an exact McNemar test, the two-sided binomial test on
-  the episodes whose outcome changed;
+* *paired*, when the cell holds the same (seed, repetition) episodes in
+  both runs, each once (the same suite and seeds; the seeds come from the
+  labels, so the rooms and persons are the same): an exact McNemar test,
+  the two-sided binomial test on the episodes whose outcome changed;
 * otherwise *unpaired*: Fisher's exact test on the two 2x2 counts.
 
 The p-values of all tests are adjusted together (Holm's step-down), so that
@@ -33,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -65,10 +67,13 @@ def _test(base: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]], r
     """The counts of ``rate`` in both runs and the exact test of their difference."""
     from scipy.stats import binomtest, fisher_exact
 
-    ob = {str(r.get("episode_id")): _outcome(r, rate) for r in base}
-    on = {str(r.get("episode_id")): _outcome(r, rate) for r in new}
-    kb = [v for v in ob.values() if v is not None]
-    kn = [v for v in on.values() if v is not None]
+    def key(r: Mapping[str, Any]) -> tuple[int, int]:  # the episode within its cell
+        return (int(r.get("seed", 0)), int(r.get("repetition", 0)))
+
+    ob = {key(r): _outcome(r, rate) for r in base}
+    on = {key(r): _outcome(r, rate) for r in new}
+    kb = [o for o in (_outcome(r, rate) for r in base) if o is not None]
+    kn = [o for o in (_outcome(r, rate) for r in new) if o is not None]
     out: dict[str, Any] = {
         "base": {"k": int(sum(kb)), "n": len(kb)},
         "new": {"k": int(sum(kn)), "n": len(kn)},
@@ -76,7 +81,8 @@ def _test(base: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]], r
     for side in ("base", "new"):
         s = out[side]
         s["rate"] = s["k"] / s["n"] if s["n"] else math.nan
-    paired = set(ob) == set(on) and all((ob[e] is None) == (on[e] is None) for e in ob)
+    paired = (len(ob) == len(base) and len(on) == len(new) and set(ob) == set(on)
+              and all((ob[e] is None) == (on[e] is None) for e in ob))
     if paired:
         up = sum(1 for e in ob if ob[e] is not None and not ob[e] and on[e])
         down = sum(1 for e in ob if ob[e] is not None and ob[e] and not on[e])
@@ -132,7 +138,7 @@ def _load(d: str | Path, which: str) -> dict[tuple[str, str, str], list[dict[str
 
 
 def compare_runs(
-    base: str | Path, new: str | Path, *, alpha: float = 0.05, metrics: Sequence[str] = DEFAULT_METRICS
+    base: str | Path, new: str | Path, *, alpha: float = 0.05, metrics: Sequence[str] | None = None
 ) -> dict[str, Any]:
     """Compare two run directories cell by cell (see the module docstring); returns the JSON-ready result.
 
@@ -143,6 +149,17 @@ def compare_runs(
     if not 0 < alpha < 1:
         raise ConfigError("alpha must be in (0, 1)", path="--alpha", value=alpha, expected="e.g. 0.05")
     a, b = _load(base, "BASE"), _load(new, "NEW")
+    known = {m for recs in (*a.values(), *b.values()) for r in recs for m in (r.get("metrics") or {})}
+    if metrics is None:  # the defaults the records have
+        metrics = [m for m in DEFAULT_METRICS if m in known]
+    bad = [m for m in metrics if m not in known]
+    if bad:
+        import difflib
+
+        close = difflib.get_close_matches(bad[0], sorted(known), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ConfigError(f"unknown metric(s) {', '.join(bad)}{hint}", path="--metric", value=bad,
+                          expected=", ".join(sorted(known)))
     common = [k for k in a if k in b]
     if not common:
         raise DataError(
@@ -180,6 +197,7 @@ def compare_runs(
         "cells": cells,
         "only_in_base": ["/".join(k) for k in a if k not in b],
         "only_in_new": ["/".join(k) for k in b if k not in a],
+        "same_run": Path(base).resolve() == Path(new).resolve(),
         "worse": sum(c["change"] == "worse" for c in cells),
         "better": sum(c["change"] == "better" for c in cells),
     }
@@ -201,9 +219,9 @@ def markdown(res: Mapping[str, Any]) -> str:
         f"Holm-adjusted over every cell and rate, alpha {res['alpha']:g}). Rates as k/n, BASE -> NEW; the "
         "test's adjusted p-value in brackets where it is below 1.",
         "",
-        "| change | scenario | user | arbiter | " + " | ".join(RATES) + " | "
+        "| change | scenario | user | arbiter | test | " + " | ".join(RATES) + " | "
         + " | ".join(f"{m} (mean)" for m in metrics) + " |",
-        "|" + "---|" * (4 + len(RATES) + len(metrics)),
+        "|" + "---|" * (5 + len(RATES) + len(metrics)),
     ]
     for c in cells:
         rates = []
@@ -214,7 +232,8 @@ def markdown(res: Mapping[str, Any]) -> str:
             rates.append(f"{_pct(t['base'])} -> {_pct(t['new'])}{p}{mark}")
         ms = [f"{m['base']:.3g} -> {m['new']:.3g}" if math.isfinite(m["base"]) and math.isfinite(m["new"])
               else "-" for m in c["metrics"].values()]
-        head = f"| {c['change']} | {c['scenario']} | {c['user']} | {c['arbiter']} | "
+        test = c["rates"]["error"]["test"]
+        head = f"| {c['change']} | {c['scenario']} | {c['user']} | {c['arbiter']} | {test} | "
         lines.append(head + " | ".join(rates) + " | " + " | ".join(ms) + " |")
     for key, what in (("only_in_base", "Only in BASE"), ("only_in_new", "Only in NEW")):
         if res[key]:
@@ -224,7 +243,7 @@ def markdown(res: Mapping[str, Any]) -> str:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Compare two runs; print the worse and better cells; exit 1 when any is worse."""
-    metrics = [m.strip() for m in args.metric.split(",")] if args.metric else DEFAULT_METRICS
+    metrics = [m.strip() for m in args.metric.split(",") if m.strip()] if args.metric else None
     res = compare_runs(args.base, args.new, alpha=args.alpha, metrics=metrics)
     for c in res["cells"]:
         if c["change"] == "same":
@@ -232,6 +251,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         what = ", ".join(f"{rate} {_pct(t['base'])} -> {_pct(t['new'])} (p {t['p_adjusted']:.2g})"
                          for rate, t in c["rates"].items() if t["change"] != "same")
         print(f"{c['change'].upper():6s} {c['scenario']} / {c['user']} / {c['arbiter']}: {what}")
+    if res["same_run"]:
+        print(f"note: BASE and NEW are the same run ({Path(args.base).resolve()}): nothing can differ",
+              file=sys.stderr)
     print(f"{len(res['cells'])} cells compared: {res['worse']} worse, {res['better']} better"
           + (f"; {len(res['only_in_base'])} only in BASE" if res["only_in_base"] else "")
           + (f"; {len(res['only_in_new'])} only in NEW" if res["only_in_new"] else ""))

@@ -69,6 +69,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from style_models.recording import DEFAULT_SCENARIOS, draw_scenes, generate
 
     users = _users(args.users)
+    if args.jobs > 1 and any(u.startswith("joystick:") for u in users):
+        raise ConfigError("a person at a joystick drives one episode at a time", path="--jobs",
+                          value=args.jobs, expected="1 (the default) with a joystick: user")
     if args.gui and args.jobs > 1:
         raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
                           expected="1 (the default) with --gui")
@@ -192,7 +195,14 @@ def cmd_import(args: argparse.Namespace) -> int:
     """Import CSV files or bags as a dataset."""
     from style_models.importers import import_files
 
-    goal = ("last" if args.goal.strip() == "last" else _floats(args.goal, 3, "--goal")) if args.goal else None
+    goal = None
+    if args.goal:
+        try:
+            goal = "last" if args.goal.strip() == "last" else _floats(args.goal, 3, "--goal")
+        except ConfigError:
+            raise ConfigError(f"{args.goal!r} is not a goal", path="--goal", value=args.goal,
+                              expected="x,y,theta (three numbers) or 'last' (each recording's last pose)",
+                              ) from None
     axes = tuple(int(v) for v in _floats(args.joy_axes, 2, "--joy-axes"))
     demos = import_files(
         args.files,

@@ -710,7 +710,11 @@ def import_files(
         raise DataError("no file to import")
     if split not in ("train", "test"):
         raise DataError(f"unknown split {split!r}; expected train or test")
+    every = [str(Path(f).resolve()) for f in [*files, *held_out]]
+    twice = sorted({f for f in every if every.count(f) > 1})
     both = sorted({str(Path(f).resolve()) for f in files} & {str(Path(f).resolve()) for f in held_out})
+    if twice and not both:
+        raise DataError(f"{twice[0]}: given twice; each recording is one episode")
     if both:
         raise DataError(f"{both[0]}: given as a train file and as a held-out one; a recording is one or "
                         "the other (held-out recordings are never fitted on)")
@@ -763,6 +767,15 @@ def import_files(
             g = np.array([*s.plans[-1][-1], fr["pose"][-1, 2]])
         else:
             g = fr["pose"][-1].copy()
+        if sc is not None:
+            b = sc.map.bounds
+            if not (b.xmin <= g[0] <= b.xmax and b.ymin <= g[1] <= b.ymax):
+                raise DemoDataError(
+                    f"the goal ({g[0]:.2f}, {g[1]:.2f}) lies outside the map of {Path(scenario).name} "
+                    f"[{b.xmin:g}, {b.ymin:g}, {b.xmax:g}, {b.ymax:g}]", file=f, field="goal",
+                    value=g[:2].tolist(),
+                    expected="a goal inside the scenario's map (--goal x,y,theta or --goal last)",
+                )
         sid, n = f.stem, 1
         while any(e.scene == sid for e in episodes):
             n += 1

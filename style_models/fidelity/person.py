@@ -247,6 +247,16 @@ def check_person(
             "simulated user with; "
             "import some with `sctest demos import ... --held-out FILES --scenario SCENARIO.yaml`"
         )
+    short = [(e.scene, len(e)) for e in mine.episodes() if e.split == "test" and len(e) < window]
+    if short:
+        longest = max(len(e) for e in mine.episodes() if e.split == "test")
+        raise DataError(
+            f"{demos_path}: held-out recordings of {label!r} shorter than the window of {window} frames "
+            f"({window * demos.dt:g} s), which the figures compare: "
+            + ", ".join(f"{sid} ({n} frames)" for sid, n in short)
+            + f"; give --window {max(8, min(n for _, n in short))} or less, or longer recordings"
+            + (f" (the longest held-out one has {longest})" if longest >= window else "")
+        )
     persons = _comparison(card, compare, label)
     out.mkdir(parents=True, exist_ok=True)
     parts = out / "recordings" / "parts"
@@ -401,7 +411,9 @@ def verdict(row: dict[str, Any], label: str, ceiling_d: float = math.nan) -> dic
     d = row.get("distance", {})
     share = float(d.get("own_share", math.nan))
     nearest = d.get("nearest")
-    if nearest == label and share >= SURE_SHARE:
+    if not math.isfinite(share) or not math.isfinite(float(d.get("own", math.nan))):
+        trust = "no"  # nothing to compare: never a verdict in the person's favour
+    elif nearest == label and share >= SURE_SHARE:
         trust = "yes"
     elif nearest == label or (math.isfinite(share) and share >= 0.5):
         trust = "borderline"
@@ -547,10 +559,12 @@ def _plots(
     for i, row in enumerate(rows):
         ff, s = turn_rate_spectrum(gen.select(gen.label == row))
         ax.semilogy(ff[m], s[m], color=colors(i % 10), lw=0.8, label=row)
-    for other in res["compared_with"]:
+    greys = plt.get_cmap("Greys")
+    others = res["compared_with"]
+    for j, other in enumerate(others):  # the comparison persons, each named, in shades of grey
         ff, s = turn_rate_spectrum(reference.select((reference.label == other) & (reference.split == "test")))
-        ax.semilogy(ff[m], s[m], color="0.7", lw=0.6)
-    ax.plot([], [], color="0.7", lw=0.6, label="comparison persons")
+        ax.semilogy(ff[m], s[m], color=greys(0.3 + 0.5 * j / max(1, len(others) - 1)), lw=0.6, ls="--",
+                    label=f"{other} (comparison)")
     ax.set_xlabel("Hz")
     ax.set_ylabel("turn-rate power [(rad/s)^2/Hz]")
     ax.legend(fontsize=6)

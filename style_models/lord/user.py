@@ -110,21 +110,19 @@ def first_k(demos: Any, k: int) -> Any:
     """The ``k`` demonstrations a new person's code is found from: the first ``k`` of its train split.
 
     Held-out (``test``) recordings are kept out, so that a check against them
-    (``sctest check-person``) compares with recordings the code never saw;
-    only a dataset without any train recording is taken whole.
+    (``sctest check-person``) compares with recordings the code never saw.
 
     Raises:
-        ConfigError: ``k`` larger than the train split (when there is one).
+        ConfigError: ``k`` larger than the train split.
     """
     train = np.flatnonzero(demos.split == "train")
-    if 0 < len(train) < k:
+    if len(train) < k:
         raise ConfigError(
             f"k = {k} demonstrations asked for, the person has {len(train)} train recording(s) (and "
             f"{len(demos) - len(train)} held out, which a new person's code is never fitted on)",
             path="k", value=k, expected=f"k <= {len(train)}, e.g. {{k: {len(train)}}}",
         )
-    chosen = (train if len(train) else np.arange(len(demos)))[:k]
-    return demos.select(np.isin(np.arange(len(demos)), chosen))
+    return demos.select(np.isin(np.arange(len(demos)), train[:k]))
 
 
 def speed_floor(demos: Any) -> float:

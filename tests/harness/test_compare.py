@@ -8,7 +8,7 @@ import pytest
 
 from harness.cli import main
 from harness.compare import _holm, compare_runs
-from harness.errors import DataError
+from harness.errors import ConfigError, DataError
 from harness.results import ResultsWriter
 
 
@@ -88,3 +88,24 @@ def test_holm_keeps_the_familywise_error_and_bad_input_is_clear(tmp_path) -> Non
     with pytest.raises(DataError, match="no cell .* in common"):
         compare_runs(tmp_path / "a", tmp_path / "b")
     assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+
+
+def test_episodes_pair_by_seed_even_when_a_labelled_components_parameters_changed(tmp_path, capsys) -> None:
+    # a suite that keeps a component's label while its parameters change gives other episode ids (their hash
+    # covers the parameters) but the same seeds: still paired
+    base, new = tmp_path / "base", tmp_path / "new"
+    wb, wn = ResultsWriter(base), ResultsWriter(new)
+    for s in range(20):
+        rb = _record(f"door__planner__cbf__s{s}", "door", "cbf", success=True)
+        rn = _record(f"door__planner__cbf__s{s}", "door", "cbf", success=True, collisions=int(s < 12))
+        rb["episode_id"] += "r0-aaaa"
+        rn["episode_id"] += "r0-bbbb"
+        wb.write(rb)
+        wn.write(rn)
+    res = compare_runs(base, new)
+    t = res["cells"][0]["rates"]["collision"]
+    assert t["test"] == "paired" and t["changed_up"] == 12 and t["change"] == "worse"
+    with pytest.raises(ConfigError, match="unknown metric.*min_clearence.*did you mean 'min_clearance'"):
+        compare_runs(base, new, metrics=["min_clearence"])
+    assert main(["compare", str(base), str(base)]) == 0
+    assert "BASE and NEW are the same run" in capsys.readouterr().err

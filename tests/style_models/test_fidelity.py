@@ -837,6 +837,7 @@ def test_the_verdict_trusts_a_twin_only_when_it_is_surely_nearest_its_person():
     assert verdict(row({"p": 2.0, "a": 5.0}, 0.97), "p")["trust"] == "yes"
     assert verdict(row({"p": 2.0, "a": 2.1}, 0.6), "p")["trust"] == "borderline"
     assert verdict(row({"p": 2.2, "a": 2.1}, 0.55), "p")["trust"] == "borderline"
+    assert verdict(row({"p": 0.0, "a": 2.1}, math.nan), "p")["trust"] == "no"  # nothing compared
     v = verdict(row({"p": 9.0, "a": 2.1}, 0.0, outside=True), "p", ceiling_d=3.0)
     assert v["trust"] == "no" and v["nearest"] == "a" and v["next"] == "a" and v["outside_trained_codes"]
     assert v["vs_ceiling"] == pytest.approx(3.0) and math.isnan(verdict(row({"p": 1.0, "a": 2.0}, 1.0), "p")[
@@ -859,6 +860,18 @@ def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_di
         check_person(model_dir, only_train, tmp_path / "o", **kw)
     with pytest.raises(ConfigError, match="has 6 train recording"):
         check_person(model_dir, true, tmp_path / "o", **{**kw, "ks": (1, 10)})
+    # held-out recordings shorter than the window give no figure: refused, with the --window that would do
+    cut = tmp_path / "cut"
+    eps = [e for e in d.episodes()]
+    for e in eps:
+        if e.split == "test":
+            e.t, e.pose, e.plan, e.preview, e.joystick, e.command, e.velocity = (
+                getattr(e, f)[:20] for f in ("t", "pose", "plan", "preview", "joystick", "command", "velocity"))
+            if e.clearance is not None:
+                e.clearance = e.clearance[:20]
+    Demonstrations.from_episodes(eps, dt=d.dt, info=d.info).save(cut)
+    with pytest.raises(DataError, match=r"shorter than the window of 32 frames .*\(20 frames\); give --window 20"):
+        check_person(model_dir, cut, tmp_path / "o", **kw)
     with pytest.raises(ConfigError, match="windows that short"):
         check_person(model_dir, true, tmp_path / "o", **{**kw, "window": 4})
     with pytest.raises(ConfigError, match="--compare nobody: not a built-in person"):
@@ -870,6 +883,10 @@ def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_di
 
     with pytest.raises(ConfigError, match=r"k = 7 demonstrations asked for, the person has 6 train"):
         make_user(f"lord:demos={true}", {"model": str(model_dir), "k": 7})
+    held = tmp_path / "held_only"  # held-out recordings alone: nothing to fit on
+    d.select(d.split == "test").save(held)
+    with pytest.raises(ConfigError, match=r"the person has 0 train recording\(s\) \(and 2 held out"):
+        make_user(f"lord:demos={held}", {"model": str(model_dir), "k": 1})
     rc = main(["check-person", str(model_dir), "--demos", str(true), "--out", str(tmp_path / "o"),
                "--label", "q"])
     assert rc == 2 and "no recordings of 'q'" in capsys.readouterr().err

@@ -371,6 +371,10 @@ def test_with_a_scenario_each_recording_becomes_a_drivable_scene_and_held_out_go
         import_files(files[:1], label="p", goal="first")
     with pytest.raises(DataError, match="given as a train file and as a held-out one"):
         import_files(files[:2], label="p", held_out=files[1:2])
+    with pytest.raises(DataError, match="given twice"):
+        import_files([files[0], files[0]], label="p")
+    with pytest.raises(DataError, match=r"goal \(100.00, 100.00\) lies outside the map of open_room.yaml"):
+        import_files(files[:1], label="p", scenario=scenario, goal=(100.0, 100.0, 0.0))
     with pytest.raises(DataError, match="unknown split"):
         import_files(files[:1], label="p", split="val")
 
@@ -396,6 +400,9 @@ def test_the_cli_imports_held_out_files_and_export_names_a_bad_episode(tmp_path,
     assert d.split.tolist() == ["train", "train", "test"]
     assert [s["id"] for s in d.info["scenes_detail"]] == ["r0", "r1", "r2"]
     capsys.readouterr()
+    rc = main(["demos", "import", str(tmp_path / "r0.csv"), "--label", "p", "--goal", "lst", "--out",
+               str(tmp_path / "g")])
+    assert rc == 2 and "'lst' is not a goal" in capsys.readouterr().err
     rc = main(["demos", "export", str(out), "--episode", "7", "--out", str(tmp_path / "x.csv")])
     err = capsys.readouterr().err
     assert rc == 2 and "no episode 7; it holds 3 (0..2)" in err and not (tmp_path / "x.csv").exists()

@@ -171,3 +171,14 @@ def test_a_gui_session_cut_short_keeps_what_was_driven(tmp_path, monkeypatch) ->
     assert [s["id"] for s in d.info["scenes_detail"]] == [scenes[0].id]
     d.save(tmp_path / "kept")  # what the command line does before it exits 1
     assert len(Demonstrations.load(tmp_path / "kept")) == 1
+
+
+def test_the_command_line_keeps_a_joystick_to_one_episode_at_a_time_and_says_when_it_is_blind(
+        tmp_path, capsys) -> None:
+    dev = tmp_path / "js0"
+    dev.write_bytes(_events((JS_EVENT_AXIS, 1, -30000)))
+    rc = main(["demos", "generate", "--users", f"joystick:{dev}", "--per-user", "2", "--jobs", "2",
+               "--out", str(tmp_path / "o")])
+    assert rc == 2 and "one episode at a time" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    main(["run", "scenarios/open_room.yaml", "--user", f"joystick:{dev}"])
+    assert "without --gui drives blind" in capsys.readouterr().err
