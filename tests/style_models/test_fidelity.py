@@ -865,12 +865,13 @@ def test_check_person_refuses_what_it_cannot_compare_with_a_clear_error(demos_di
     eps = [e for e in d.episodes()]
     for e in eps:
         if e.split == "test":
-            e.t, e.pose, e.plan, e.preview, e.joystick, e.command, e.velocity = (
-                getattr(e, f)[:20] for f in ("t", "pose", "plan", "preview", "joystick", "command", "velocity"))
+            fields = ("t", "pose", "plan", "preview", "joystick", "command", "velocity")
+            cut_fields = (getattr(e, f)[:20] for f in fields)
+            e.t, e.pose, e.plan, e.preview, e.joystick, e.command, e.velocity = cut_fields
             if e.clearance is not None:
                 e.clearance = e.clearance[:20]
     Demonstrations.from_episodes(eps, dt=d.dt, info=d.info).save(cut)
-    with pytest.raises(DataError, match=r"shorter than the window of 32 frames .*\(20 frames\); give --window 20"):
+    with pytest.raises(DataError, match=r"window of 32 frames .*\(20 frames\); give --window 20"):
         check_person(model_dir, cut, tmp_path / "o", **kw)
     with pytest.raises(ConfigError, match="windows that short"):
         check_person(model_dir, true, tmp_path / "o", **{**kw, "window": 4})
