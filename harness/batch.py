@@ -330,6 +330,14 @@ def run_suite(
         raise ConfigError(f"timeout must be > 0 seconds, got {timeout}", path="--timeout")
     if address and executor != "ray":
         raise ConfigError("--address is for --executor ray", path="--address", value=address)
+    sticks = sorted({u.name for u in suite.users if u.name.startswith("joystick:")})
+    if sticks and not (executor == "serial" or (executor == "process" and workers == 1)):
+        raise ConfigError(
+            f"{sticks[0]}: a person at a joystick drives one episode at a time, in this process",
+            path="--executor",
+            value=executor if executor != "process" else f"process with {workers or 'all'} workers",
+            expected="--executor serial (or --workers 1)",
+        )
     done = _prepare_out(out, specs, resume, overwrite)
     _write_suite_json(out, suite)
     todo = [s for s in specs if s.episode_id not in done]

@@ -182,3 +182,20 @@ def test_the_command_line_keeps_a_joystick_to_one_episode_at_a_time_and_says_whe
     assert rc == 2 and "one episode at a time" in capsys.readouterr().err and not (tmp_path / "o").exists()
     main(["run", "scenarios/open_room.yaml", "--user", f"joystick:{dev}"])
     assert "without --gui drives blind" in capsys.readouterr().err
+
+
+def test_a_batch_with_a_joystick_runs_serially_or_not_at_all(tmp_path) -> None:
+    from harness.batch import run_suite
+    from harness.results import read_results
+    from style_models.recording import ROOT
+
+    dev = tmp_path / "js0"
+    dev.write_bytes(_events((JS_EVENT_AXIS, 1, -30000)))
+    suite = tmp_path / "s.yaml"
+    suite.write_text(f"name: j\nscenarios: [{ROOT / 'scenarios' / 'open_room.yaml'}]\n"
+                     f"users: ['joystick:{dev}']\narbiters: [passthrough]\n")
+    with pytest.raises(ConfigError, match="one episode at a time.*--executor serial"):
+        run_suite(suite, tmp_path / "p", executor="process", workers=2, progress=False)
+    assert not (tmp_path / "p").exists()
+    run_suite(suite, tmp_path / "s", executor="serial", progress=False)
+    assert read_results(tmp_path / "s")[0]["status"] == "ok"
