@@ -330,7 +330,9 @@ def run_suite(
         raise ConfigError(f"timeout must be > 0 seconds, got {timeout}", path="--timeout")
     if address and executor != "ray":
         raise ConfigError("--address is for --executor ray", path="--address", value=address)
-    sticks = sorted({u.name for u in suite.users if u.name.startswith("joystick:")})
+    from harness.registry import interactive
+
+    sticks = sorted({u.name for u in suite.users if interactive(u.name)})
     if sticks and not (executor == "serial" or (executor == "process" and workers == 1)):
         raise ConfigError(
             f"{sticks[0]}: a person at a joystick drives one episode at a time, in this process",

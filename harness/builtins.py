@@ -7,6 +7,9 @@ built-in here; third-party packages use the ``sctest.arbiters`` /
 
 from __future__ import annotations
 
+#: Built-in users a person drives: one episode at a time, in this process (``registry.interactive``).
+INTERACTIVE_USERS = frozenset({"joystick"})
+
 BUILTINS: list[tuple[str, str, str, str, bool]] = [
     (
         "user",

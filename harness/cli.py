@@ -114,7 +114,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     uparams = _parse_params(args.user_param, "--user-param")
     aparams = _parse_params(args.arbiter_param, "--arbiter-param")
     user = make_user(args.user, uparams, where="--user")
-    if args.user.startswith("joystick:") and not args.gui:
+    from harness.registry import interactive
+
+    if interactive(args.user) and not args.gui:
         print("sctest: note: a joystick user without --gui drives blind and as fast as the simulator runs; "
               "add --gui to drive at the clock's pace in the window", file=sys.stderr)
     arbiter = make_arbiter(args.arbiter, aparams, where="--arbiter")

@@ -112,14 +112,11 @@ def _holm(ps: list[float]) -> list[float]:
 
 
 def _mean(records: Sequence[Mapping[str, Any]], metric: str) -> float:
-    vals = []
-    for r in records:
-        if r.get("status") != "ok":
-            continue
-        v = (r.get("metrics") or {}).get(metric)
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-            vals.append(float(v))
-    return sum(vals) / len(vals) if vals else math.nan
+    """The metric's mean over the episodes that ran without error, as a report's cells have it."""
+    from harness.stats import summarize
+
+    m = summarize((r.get("metrics") or {}).get(metric) for r in records if r.get("status") == "ok").mean
+    return math.nan if m is None else m
 
 
 def _load(d: str | Path, which: str) -> dict[tuple[str, str, str], list[dict[str, Any]]]:

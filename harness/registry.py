@@ -96,6 +96,13 @@ def reload_entry_points() -> None:
     _ENTRY_POINTS_LOADED.clear()
 
 
+def interactive(name: str) -> bool:
+    """Whether the user ``name`` is a person at a device (``joystick:...``): one episode at a time, here."""
+    from harness import builtins
+
+    return name.partition(":")[0] in builtins.INTERACTIVE_USERS
+
+
 def known(kind: Kind) -> list[str]:
     """Every registered name of a kind (prefix families shown as ``name:<...>``)."""
     _ensure_builtins()

@@ -598,22 +598,27 @@ def _one_error(
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     if err["type"] == "extra_forbidden":
-        parent_ok, parent = _lookup(data, loc[:-1])
-        msg = f"unknown key {loc[-1]!r}"
-        model = model_at(model or Scenario, loc[:-1])
-        if model is not None:
-            import difflib
-
-            fields = sorted(model.model_fields)
-            close = difflib.get_close_matches(str(loc[-1]), fields, n=1)
-            hint = [f"did you mean {close[0]!r}?"] if close else []
-            msg = join_clauses([msg, *hint, f"valid keys here: {', '.join(fields)}"])
+        msg = unknown_key_message(model or Scenario, loc)
         value = loc[-1]
     elif err["type"] == "missing":
         msg = "required field is missing"
     elif found:
         msg = f"{value!r} is invalid: {msg}"
     return ConfigError(msg, file=file, line=line, path=_fmt_path(loc), value=value)
+
+
+def unknown_key_message(model: type[BaseModel], loc: Sequence[Any]) -> str:
+    """``unknown key 'x'; did you mean 'y'? Valid keys here: ...`` for a misspelt key at ``loc``."""
+    msg = f"unknown key {loc[-1]!r}"
+    node = model_at(model, loc[:-1])
+    if node is None:
+        return msg
+    import difflib
+
+    fields = sorted(node.model_fields)
+    close = difflib.get_close_matches(str(loc[-1]), fields, n=1)
+    hint = [f"did you mean {close[0]!r}?"] if close else []
+    return join_clauses([msg, *hint, f"valid keys here: {', '.join(fields)}"])
 
 
 def model_at(model: type[BaseModel], loc: Sequence[Any]) -> type[BaseModel] | None:

@@ -374,19 +374,9 @@ def _override_reason(err: dict[str, Any]) -> str:
     """An ``override`` error in words: a misspelt key with a "did you mean" and the valid keys there."""
     if err["type"] != "extra_forbidden":
         return str(err["msg"])
-    import difflib
+    from harness.scenario import unknown_key_message
 
-    from harness.errors import join_clauses
-    from harness.scenario import model_at
-
-    key = str(err["loc"][-1])
-    model = model_at(Scenario, err["loc"][:-1])
-    if model is None:
-        return f"unknown key {key!r}"
-    fields = sorted(model.model_fields)
-    close = difflib.get_close_matches(key, fields, n=1)
-    hint = [f"did you mean {close[0]!r}?"] if close else []
-    return join_clauses([f"unknown key {key!r}", *hint, f"valid keys here: {', '.join(fields)}"])
+    return unknown_key_message(Scenario, err["loc"])
 
 
 def _resolve_scenarios(

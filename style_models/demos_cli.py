@@ -69,12 +69,6 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from style_models.recording import DEFAULT_SCENARIOS, draw_scenes, generate
 
     users = _users(args.users)
-    if args.jobs > 1 and any(u.startswith("joystick:") for u in users):
-        raise ConfigError("a person at a joystick drives one episode at a time", path="--jobs",
-                          value=args.jobs, expected="1 (the default) with a joystick: user")
-    if args.gui and args.jobs > 1:
-        raise ConfigError("--gui drives one episode at a time in its window", path="--jobs", value=args.jobs,
-                          expected="1 (the default) with --gui")
     scenarios = [s.strip() for s in args.scenarios.split(",")] if args.scenarios else list(DEFAULT_SCENARIOS)
     scenes = draw_scenes(
         scenarios,

@@ -533,9 +533,14 @@ def generate(
     Raises:
         ConfigError: a user spec that does not resolve (checked before any run).
     """
-    from harness.registry import make_user
+    from harness.registry import interactive, make_user
 
     entries = [(u, {}) if isinstance(u, str) else (u[0], dict(u[1])) for u in users]
+    if jobs > 1 and (gui or any(interactive(spec) for spec, _ in entries)):
+        raise ConfigError(
+            "a person drives one episode at a time, in this process (--gui or a joystick: user)",
+            path="--jobs", value=jobs, expected="1 (the default)",
+        )
     for spec, params in entries:
         make_user(spec, params, where=spec)  # fail fast on a bad spec
     if label is not None and len(entries) != 1:
@@ -545,7 +550,6 @@ def generate(
 
         if why := gui_unavailable():
             raise ConfigError(why, path="--gui")
-        jobs = 1
     labels = {spec: label or label_for(spec) for spec, _ in entries}
     todo = [
         Job(sc, spec, params, labels[spec], seed, rest_tail, gui=gui)

@@ -48,17 +48,13 @@ import numpy as np
 
 from harness.errors import ConfigError, DataError
 from style_models.demos import MANIFEST_FILE, Demonstrations
+from style_models.fidelity.evaluate import _log
+from style_models.fidelity.report import _f
 
 SCHEMA = "sctest.person-check/1"
 #: The verdict's bar: the twin is nearest the person in at least this share of the resamples.
 SURE_SHARE = 0.9
 METHODS = ("optimise", "encoder")
-
-
-def _log(stream: IO[str] | None, text: str) -> None:
-    if stream is not None:
-        stream.write(text + "\n")
-        stream.flush()
 
 
 def _scenes(demos: Demonstrations, label: str, path: Path) -> tuple[list[Any], list[Any]]:
@@ -431,14 +427,6 @@ def verdict(row: dict[str, Any], label: str, ceiling_d: float = math.nan) -> dic
         "vs_ceiling": float(d.get("own", math.nan)) / ceiling_d if ceiling_d and ceiling_d > 0 else math.nan,
         "outside_trained_codes": bool(row.get("code", {}).get("outside", False)),
     }
-
-
-def _f(v: Any, digits: int = 2) -> str:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return "-"
-    return "-" if not math.isfinite(x) else f"{x:.{digits}f}"
 
 
 def markdown(res: dict[str, Any]) -> str:
