@@ -50,7 +50,7 @@ from style_models.demos import MANIFEST_FILE, Demonstrations
 from style_models.fidelity import figures as FG
 from style_models.lord.evaluate import scenes_of
 
-SYSTEMS = ("lord", "lord-paper", "bc", "cvae")
+SYSTEMS = ("lord", "lord-opt", "lord-paper", "bc", "cvae")
 
 #: New persons recorded by default: new parameter values of a built-in style, and a composition.
 DEFAULT_NEW_PERSONS = (
@@ -580,6 +580,11 @@ def _embed_parallel(specs: list[tuple[str, dict[str, Any]]], jobs: int) -> None:
 
     if jobs <= 1 or len(specs) <= 1 or cache_root() is None:
         return
+    # a person's own head is fitted under their optimised code, which it finds (and caches) first: the
+    # code-alone users of the same demonstrations need no process of their own
+    adapted = {(p.get("model"), p.get("demos"), p.get("k")) for _, p in specs if p.get("method", "adapt") == "adapt"}
+    specs = [(s, p) for s, p in specs
+             if not (p.get("method") == "optimise" and (p.get("model"), p.get("demos"), p.get("k")) in adapted)]
     with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=mp.get_context("spawn")) as ex:
         list(ex.map(_make_one, specs))
 
@@ -844,6 +849,9 @@ def evaluate(
                 for k in ks:
                     d, n = fs_dirs[(u, k)]
                     users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n}, f"lord@k{k}:{u}"))
+                    if not card["config"].get("hand_rows"):  # the default is the code alone there
+                        users.append((FEW_SHOT_TARGET, {**mp, "demos": str(d), "k": n, "method": "optimise"},
+                                      f"lord-opt@k{k}:{u}"))
                     for b, bd in bdirs.items():
                         users.append((TARGET, {"model": str(bd), "demos": str(d), "k": n, **sampled},
                                       f"{b}@k{k}:{u}"))

@@ -11,9 +11,11 @@ simulator can drive, its first pose to its goal on the scenario's map)::
 
     sctest check-person style_models/pretrained --demos data/p07 --out runs/p07-check [--k 1,3] [--seeds 2]
 
-1. The twin's code is found from the first K of the person's train
-   recordings (``method: optimise``, the default of ``lord:demos``, and
-   ``method: encoder``), for each K of ``--k``.
+1. The twin is found from the first K of the person's train recordings,
+   for each K of ``--k``, by each method of ``--methods``: ``adapt`` (the
+   default of ``lord:demos``: the optimised code and the driver's output
+   layer refitted to them; rows ``lord@k<K>``), ``optimise`` (the code
+   alone; ``lord-opt@k<K>``) and ``encoder`` (``lord-enc@k<K>``).
 2. The twin drives each held-out recording's scene (``--seeds`` times).
 3. The model's trained persons that are synthetic (``lord:<person>``'s
    person, e.g. the shipped model's six) are recorded on the person's train
@@ -54,7 +56,9 @@ from style_models.fidelity.report import _f
 SCHEMA = "sctest.person-check/1"
 #: The verdict's bar: the twin is nearest the person in at least this share of the resamples.
 SURE_SHARE = 0.9
-METHODS = ("optimise", "encoder")
+METHODS = ("adapt", "optimise", "encoder")
+#: Each method's row name before ``@k<K>``.
+ROW_PREFIX = {"adapt": "lord", "optimise": "lord-opt", "encoder": "lord-enc"}
 
 
 def _scenes(demos: Demonstrations, label: str, path: Path) -> tuple[list[Any], list[Any]]:
@@ -302,7 +306,7 @@ def check_person(
     for k in ks:
         d, n = _subset_dir(demos, label, k, out / "few_shot" / f"k{k}")
         for m in methods:
-            row = f"lord@k{k}:{label}" if m == "optimise" else f"lord-enc@k{k}:{label}"
+            row = f"{ROW_PREFIX[m]}@k{k}:{label}"
             users.append((FEW_SHOT_TARGET, {"model": str(model), "demos": str(d), "k": n, "method": m}, row))
     _embed_parallel([(s, p) for s, p, _ in users], jobs)
     from harness.registry import make_user

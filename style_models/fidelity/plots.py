@@ -13,6 +13,7 @@ from style_models.fidelity.figures import turn_rate_spectrum
 COLORS = {
     "synthetic": "black",
     "lord": "tab:red",
+    "lord-opt": "tab:pink",
     "lord-paper": "tab:purple",
     "bc": "tab:blue",
     "cvae": "tab:green",

@@ -330,7 +330,9 @@ def evaluate_model(model: Any, card: dict[str, Any], demos: Demonstrations, out:
         # under a fixed name: a user's name is mixed into its episode seeds, and d lies in the model's
         # directory (named by it, the figures would depend on where the model lies)
         few = {**mparams, "demos": str(d), "k": cfg.eval_k}
-        users.append((FEW_SHOT_TARGET, few, f"fewshot-opt:{p}"))
+        if not cfg.hand_rows:  # a path and a hand has no single head to refit
+            users.append((FEW_SHOT_TARGET, {**few, "method": "adapt"}, f"fewshot-adapt:{p}"))
+        users.append((FEW_SHOT_TARGET, {**few, "method": "optimise"}, f"fewshot-opt:{p}"))
         users.append((FEW_SHOT_TARGET, {**few, "method": "encoder"}, f"fewshot-enc:{p}"))
     if stream is not None:
         stream.write(f"in-loop evaluation: {len(users)} users x {len(scenes)} held-out scenes x "

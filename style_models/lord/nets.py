@@ -139,12 +139,19 @@ class Driver(nn.Module):
 
     def run_joined(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
         """:meth:`run` of inputs already joined with their codes, (B, width + style_dim)."""
+        return torch.nn.functional.linear(self.hidden(xs, consts), *consts[2][-1]).view(-1, 2, self.nc)
+
+    def hidden(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
+        """What the head sees (B, hidden) for inputs joined with their codes: :meth:`run_joined` but its last layer.
+
+        A new person's own head (``user.adapt_head``) is fitted on it.
+        """
         F = torch.nn.functional
         _, mods, weights = consts
         h = F.silu(F.linear(xs, *weights[0]))
         for layer, (scale, beta), lin in zip(self.layers, mods, weights[1:-1], strict=True):
             h = h + layer.apply(h, scale, beta, lin)
-        return F.linear(h, *weights[-1]).view(-1, 2, self.nc)
+        return h
 
     def step(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
         """:meth:`run_joined` for a control step, under ``torch.inference_mode`` with frozen constants.

@@ -3,6 +3,7 @@
     make_user("lord:weaver")                                  # a trained person, shipped model
     make_user("lord:weaver", {"model": "models/lord"})        # ... of another model
     make_user("lord:demos=data/p07", {"k": 3})                # a new person from 3 demonstrations
+    make_user("lord:demos=data/p07", {"method": "optimise"})  # ... by their code alone
     make_user("lord:demos=data/p07", {"method": "encoder"})   # ... by the style encoder's mean
     make_user("lord-paper:weaver")                            # the paper's form (next pose -> command)
 
@@ -11,7 +12,11 @@ sees (``style_models.lord.features``) give a distribution over the next deflecti
 each stick axis, sampled with the episode's generator (both axes' class from
 one uniform with ``joint_hold``; never below the person's lowest speed
 deflection with ``speed_floor``: a trained person's from the card, a new
-person's from its K demonstrations). :class:`PaperUser`
+person's from its K demonstrations). A new person (``lord:demos``) has a
+code fitted to their K demonstrations and, by default (``method: adapt``),
+the driver's output layer refitted to them under that code
+(:func:`adapt_head`): a code alone cannot ask the shared driver for a style
+it never saw, such as a weave with a tremor. :class:`PaperUser`
 keeps the paper's form: the Stage-2 encoders and the generator reconstruct
 the window whose last pose is the prediction; the predicted next pose is
 turned into ``(v, omega)``. Both keep the history they need (at rest at the
@@ -44,6 +49,11 @@ PRIOR = 1.0
 #: The number of demonstrations at which the pull has the weight ``prior``; with ``n`` it has
 #: ``prior * PRIOR_K / n`` (:func:`prior_weight`).
 PRIOR_K = 3
+#: A new person's own head (:func:`adapt_head`): Adam's rate, the full-batch steps, and the weight of the pull
+#: of the head's weights toward the model's (a sum of squares).
+ADAPT_LR = 3e-4
+ADAPT_STEPS = 600
+ADAPT_L2 = 0.1
 
 _MODELS: dict[tuple[Any, ...], tuple[Any, dict[str, Any]]] = {}
 _CODES: dict[tuple[Any, ...], np.ndarray] = {}
@@ -77,11 +87,14 @@ class LordParams(BaseModel):
 
     model: str | None = Field(None, description="model directory (default: style_models/pretrained)")
     k: int = Field(3, ge=1, description="demonstrations used for a new person (lord:demos=...)")
-    method: Literal["optimise", "encoder"] = Field(
-        "optimise", description="new person's code: optimised against the demonstrations, or the style "
-        "encoder's mean over their windows")
+    method: Literal["adapt", "optimise", "encoder"] = Field(
+        "adapt", description="new person: the code optimised against the demonstrations and the driver's "
+        "output layer refitted to them (adapt), the code alone (optimise), or the style encoder's mean over "
+        "their windows (encoder)")
     label: str | None = Field(None, description="which person of a multi-person demonstrations directory")
     steps: int = Field(300, ge=1, description="optimisation steps for a new person's code")
+    adapt_steps: int = Field(ADAPT_STEPS, ge=1, description="full-batch steps of a new person's own output "
+                             "layer (method adapt)")
     prior: float = Field(PRIOR, ge=0, description="weight of the pull of a new person's optimised code "
                          "toward the nearest trained persons' codes at K = 3 demonstrations (0: none); "
                          "with K it is prior x 3 / K, so more demonstrations pull less")
@@ -254,19 +267,25 @@ class LordUser:
 
     Attributes:
         code: (style_dim,) the style code.
+        head: ``(weight, bias)`` of its own output layer (a new person's, :func:`adapt_head`), or None:
+            the model's.
         label: what it imitates (``weaver``, ``demos=data/p07``).
         faults: ``(step, reason)`` of every step where it stopped the chair.
     """
 
     def __init__(self, model: Any, card: dict[str, Any], code: np.ndarray, *, label: str = "",
                  temperature: float = 1.0, joint_hold: bool | None = None,
-                 speed_floor: float | None = None) -> None:
+                 speed_floor: float | None = None, head: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         import torch
 
         self.model = model
         self.card = card
         self.cfg = model.cfg
         self.code = np.asarray(code, dtype=np.float32)
+        self.head = None if head is None else (np.asarray(head[0], np.float32), np.asarray(head[1], np.float32))
+        if head is not None and self.cfg.hand_rows:
+            raise ValueError("a user's own head needs a one-trunk driver (this model has hand_rows)")
+        self._head = None if head is None else tuple(torch.from_numpy(a) for a in self.head)
         self.label = label
         self.temperature = float(temperature)
         self.joint_hold = bool(self.cfg.joint_hold if joint_hold is None else joint_hold)
@@ -299,6 +318,14 @@ class LordUser:
             F.clearance_input(clearance(obs)[None], 1, c.clearance_optional) if c.clearance else None,
         )
 
+    def constants(self, style: Any, frozen: bool = False) -> Any:
+        """``model.drive_constants`` of ``style`` (B or 1, style_dim), with this user's own head if it has one."""
+        consts = self.model.drive_constants(style, frozen=frozen)
+        if self._head is None:
+            return consts
+        code, mods, weights = consts
+        return code, mods, [*weights[:-1], self._head]
+
     def outputs(self, x: np.ndarray, style: Any = None) -> np.ndarray:
         """The head's raw outputs (B, 2, 2 + 3 M) for driver inputs (B, width) (``style_models.lord.head``)."""
         import torch
@@ -306,13 +333,15 @@ class LordUser:
         if style is None and len(x) == 1:  # a control step: the code's constants once per episode
             with torch.inference_mode():
                 if self._consts is None:
-                    self._consts = self.model.drive_constants(self._style, frozen=True)
+                    self._consts = self.constants(self._style, frozen=True)
                     self._step_in = _StepInput(self.model, self._consts[0])
                 return self.model.driver.step(self._step_in(x), self._consts).numpy().astype(np.float64)
         with torch.no_grad():
             s = self._style if style is None else style
-            xt = torch.from_numpy(x)
-            return self.model.drive(self.model.norm_driver(xt), s.expand(len(x), -1)).double().numpy()
+            xn = self.model.norm_driver(torch.from_numpy(x))
+            if self._head is None:
+                return self.model.drive(xn, s.expand(len(x), -1)).double().numpy()
+            return self.model.driver.run(xn, self.constants(s.expand(len(x), -1))).double().numpy()
 
     def act(self, obs: Observation) -> Command:
         """Sample this step's deflection and return the command (``info``: ``jx, jy``)."""
@@ -489,6 +518,62 @@ def embed_demos(model: Any, card: dict[str, Any], demos: Any, *, k: int = 3, met
     return code.detach().numpy().copy()
 
 
+def adapt_head(model: Any, code: np.ndarray, demos: Any, *, k: int = 3, steps: int = ADAPT_STEPS,
+               lr: float = ADAPT_LR, l2: float = ADAPT_L2) -> tuple[np.ndarray, np.ndarray]:
+    """A new person's own output layer of the driver: ``(weight, bias)``, fitted to ``k`` demonstrations.
+
+    The driver's last linear layer (what turns its hidden features into the
+    head's mixture, hold and release; 13 k of its 0.4 M weights) refitted,
+    under the person's ``code`` and with every other weight frozen, to the
+    likelihood of the commands of the first ``k`` demonstrations
+    (:func:`first_k`), plus ``l2`` times the squared distance of the weights
+    from the model's: full-batch Adam at ``lr`` for ``steps`` steps, keeping
+    the step of the lowest loss (deterministic: no draw). A code moves the
+    shared driver only along what it learned from the trained persons, so a
+    style they never showed together (a weave with a tremor) has no code; the
+    person's own head can add it (docs/style-model-experiments.md, "A head of
+    their own"). A model with a path and a hand (``hand_rows``) has no single
+    head: :class:`ConfigError`.
+    """
+    import torch
+
+    from style_models.lord.features import driver_samples
+
+    cfg = model.cfg
+    if cfg.hand_rows:
+        raise ConfigError("method adapt needs a one-trunk driver; this model has a path and a hand (hand_rows "
+                          f"{cfg.hand_rows}): use method=optimise", path="method", value="adapt")
+    sub = first_k(demos, k)
+    dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
+    x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
+    if len(x) == 0:
+        raise DataError(f"no driver sample in the {k} demonstrations")
+    tt, pt = torch.from_numpy(target), torch.from_numpy(prev)
+    with torch.no_grad():
+        style = torch.from_numpy(np.asarray(code, np.float32))[None].expand(len(x), -1)
+        consts = model.drive_constants(style, frozen=True)
+        xs = torch.cat([model.norm_driver(torch.from_numpy(x)), consts[0]], dim=-1)
+        h = model.driver.hidden(xs, consts)
+        w0, b0 = (t.detach().clone() for t in consts[2][-1])
+    w, b = torch.nn.Parameter(w0.clone()), torch.nn.Parameter(b0.clone())
+    opt = torch.optim.Adam([w, b], lr=lr)
+    nc = model.driver.nc
+    best, keep = math.inf, (w0, b0)
+    for i in range(steps + 1):
+        out = torch.nn.functional.linear(h, w, b).view(-1, 2, nc)
+        nll = head.nll(out, tt, pt, cfg.components, cfg.sigma_min).mean()
+        loss = nll + l2 * (((w - w0) ** 2).sum() + ((b - b0) ** 2).sum())
+        value = float(loss.detach())
+        if value < best:
+            best, keep = value, (w.detach().clone(), b.detach().clone())
+        if i == steps:
+            break
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return keep[0].numpy().copy(), keep[1].numpy().copy()
+
+
 #: The files whose code ``embed_demos`` runs besides its own: the networks, the head, the driver's and the
 #: windows' features (an edit there can move a code's last bits, as the driver's restructuring of
 #: 2026-12-17 did by up to 4e-5).
@@ -508,8 +593,8 @@ def _source_digest(fns: tuple[Any, ...], files: tuple[str, ...] = ()) -> str:
     return h.hexdigest()[:16]
 
 
-#: The functions of this file ``embed_demos`` runs (itself included).
-EMBED_FUNCTIONS = (embed_demos, first_k, prior_weight)
+#: The functions of this file ``embed_demos`` and ``adapt_head`` run (themselves included).
+EMBED_FUNCTIONS = (embed_demos, adapt_head, first_k, prior_weight)
 #: Part of a cached code's key (``codecache``): an edit of :data:`EMBED_FUNCTIONS` or of :data:`EMBED_FILES`
 #: never gets an old code.
 EMBED_SOURCE = _source_digest(EMBED_FUNCTIONS, EMBED_FILES)
@@ -523,6 +608,44 @@ def _floor(asked: bool | float, measured: Any) -> float | None:
     if isinstance(asked, bool):
         return measured() if asked else None
     return float(asked)
+
+
+def _new_code(model: Any, card: dict[str, Any], model_dir: Path, path: str, demos: Any, p: LordParams,
+              method: str) -> np.ndarray:
+    """A new person's code by ``method`` (``optimise`` or ``encoder``): once per process, from the disk cache."""
+    key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, method, p.steps, p.prior)
+    if key not in _CODES:
+        from style_models.lord import codecache
+        from style_models.lord.checkpoint import WEIGHTS
+
+        settings = {"k": p.k, "method": method, "steps": p.steps, "prior": p.prior}
+        disk_key = codecache.code_key(model_dir / WEIGHTS, key[2], **settings, embed_source=EMBED_SOURCE)
+        _CODES[key] = codecache.cached_code(
+            disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
+    return _CODES[key]
+
+
+def _new_head(model: Any, model_dir: Path, path: str, demos: Any, p: LordParams,
+              code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A new person's own output layer (:func:`adapt_head`) under ``code``: once per process, from the disk cache."""
+    key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, "adapt", p.steps, p.prior,
+           p.adapt_steps)
+    if key not in _CODES:
+        from style_models.lord import codecache
+        from style_models.lord.checkpoint import WEIGHTS
+
+        w = model.driver.head.weight
+        settings = {"k": p.k, "method": "adapt", "steps": p.steps, "prior": p.prior, "adapt_steps": p.adapt_steps}
+        disk_key = codecache.code_key(model_dir / WEIGHTS, key[2], **settings, embed_source=EMBED_SOURCE)
+
+        def compute() -> np.ndarray:
+            hw, hb = adapt_head(model, code, demos, k=p.k, steps=p.adapt_steps)
+            return np.concatenate([hw.ravel(), hb])
+
+        _CODES[key] = codecache.cached_code(disk_key, w.numel() + w.shape[0], compute)
+    flat = _CODES[key]
+    n = model.driver.head.weight.numel()
+    return flat[:n].reshape(model.driver.head.weight.shape), flat[n:]
 
 
 def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
@@ -547,19 +670,18 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
             raise ConfigError(f"no person {label!r} in {path} (it holds {', '.join(labels)})",
                               path=f"{where}.label", value=label)
         demos = demos.select(demos.label == label)
-        key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, p.method, p.steps, p.prior)
-        if key not in _CODES:
-            from style_models.lord import codecache
-            from style_models.lord.checkpoint import WEIGHTS
-
-            settings = {"k": p.k, "method": p.method, "steps": p.steps, "prior": p.prior}
-            disk_key = codecache.code_key(Path(p.model or DEFAULT_MODEL) / WEIGHTS, key[2], **settings,
-                                          embed_source=EMBED_SOURCE)
-            _CODES[key] = codecache.cached_code(
-                disk_key, model.cfg.style_dim, lambda: embed_demos(model, card, demos, **settings))
+        if p.method == "adapt" and model.cfg.hand_rows and "method" not in p.model_fields_set:
+            p = p.model_copy(update={"method": "optimise"})  # no single head to refit: the code alone
+        if p.method == "adapt" and model.cfg.hand_rows:
+            raise ConfigError(f"method adapt needs a one-trunk driver; the model {p.model or DEFAULT_MODEL} has "
+                              f"a path and a hand (hand_rows {model.cfg.hand_rows}): use method=optimise",
+                              path=f"{where}.method", value="adapt")
+        weights = Path(p.model or DEFAULT_MODEL)
+        code = _new_code(model, card, weights, path, demos, p, "encoder" if p.method == "encoder" else "optimise")
+        own = _new_head(model, weights, path, demos, p, code) if p.method == "adapt" else None
         floor = _floor(floored, lambda: speed_floor(first_k(demos, p.k)))
-        return LordUser(model, card, _CODES[key], label=rest, temperature=p.temperature,
-                        joint_hold=p.joint_hold, speed_floor=floor)
+        return LordUser(model, card, code, label=rest, temperature=p.temperature,
+                        joint_hold=p.joint_hold, speed_floor=floor, head=own)
     floor = _floor(floored, lambda: card_floor(card, rest, where) if rest in card["persons"] else None)
     return LordUser(model, card, person_code(model, card, rest, where), label=rest, temperature=p.temperature,
                     joint_hold=p.joint_hold, speed_floor=floor)
@@ -586,7 +708,8 @@ class FewShotConfig(BaseModel):
     model: str = Field(description="LORD model directory")
     demos: str = Field(description="demonstrations of the new person (directory)")
     k: int = Field(3, ge=1, description="demonstrations used")
-    method: Literal["optimise", "encoder"] = Field("optimise", description="how the code is found")
+    method: Literal["adapt", "optimise", "encoder"] | None = Field(
+        None, description="how the new person is found (LordParams.method; default: as lord:demos)")
 
 
 class FewShotLord:
@@ -607,9 +730,10 @@ class FewShotLord:
     def __init__(self, config: FewShotConfig) -> None:
         from harness.registry import make_user
 
-        self.user = make_user(
-            f"lord:demos={config.demos}", {"model": config.model, "k": config.k, "method": config.method}
-        )
+        params: dict[str, Any] = {"model": config.model, "k": config.k}
+        if config.method is not None:
+            params["method"] = config.method
+        self.user = make_user(f"lord:demos={config.demos}", params)
         self.code = self.user.code
         self.faults = self.user.faults
 

@@ -150,7 +150,7 @@ def test_every_figure_is_computed_and_finite(run):
     _, fig = run
     systems = ("lord", "bc", "cvae")
     want = [f"{s}:{p}" for s in systems for p in TRAINED]
-    want += [f"{s}@k{k}:{u}" for s in systems for u in ("tremor", "w2") for k in (1, 3)]
+    want += [f"{s}@k{k}:{u}" for s in (*systems, "lord-opt") for u in ("tremor", "w2") for k in (1, 3)]
     for m in fig["models"]:
         assert set(m["rows"]) == set(want)
         for row, r in m["rows"].items():
@@ -770,7 +770,7 @@ def test_check_person_compares_a_new_persons_twin_with_their_held_out_recordings
 
     true = _patient(demos_dir, tmp_path, "weaver", "weaver")
     args = ["check-person", str(model_dir), "--demos", str(true), "--out", str(tmp_path / "a"), "--k", "1,3",
-            "--seeds", "1", "--window", str(WINDOW), "--methods", "optimise", "--jobs", "1"]
+            "--seeds", "1", "--window", str(WINDOW), "--methods", "adapt", "--jobs", "1"]
     assert main(args) == 0
     printed = capsys.readouterr()
     res = json.loads((tmp_path / "a" / "person.json").read_text())
@@ -793,7 +793,7 @@ def test_check_person_compares_a_new_persons_twin_with_their_held_out_recordings
     # a run again into the same --out reads every recording back and gives the same figures
     err = io.StringIO()
     again = check_person(model_dir, true, tmp_path / "a", ks=(1, 3), seeds=1, window=WINDOW,
-                         methods=("optimise",), stream=err)
+                         methods=("adapt",), stream=err)
     assert "(recorded before)" in err.getvalue() and " seed 0: [" in err.getvalue()
     assert all("recorded before" in line for line in err.getvalue().splitlines() if "in-loop" in line)
     for r in res["rows"]:
@@ -816,7 +816,7 @@ def test_check_person_compares_a_new_persons_twin_with_their_held_out_recordings
     # find the recordings nearest to that other person (the ceiling rows), and the twin is not trusted
     swapped = _patient(demos_dir, tmp_path, "weaver", "steady")
     bad = check_person(model_dir, swapped, tmp_path / "b", ks=(1, 3), seeds=1, window=WINDOW,
-                       methods=("optimise",), stream=None, plots=False)
+                       methods=("adapt",), stream=None, plots=False)
     to = {s: {row: r["distance"]["to"] for row, r in x["ceiling"].items()}
           for s, x in (("true", res), ("bad", bad))}
     assert to["true"]["synthetic:weaver"]["p"] < to["true"]["synthetic:steady"]["p"]

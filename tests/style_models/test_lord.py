@@ -801,7 +801,8 @@ def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir
 
     out, model, card = trained
     monkeypatch.setenv("SCTEST_CACHE", str(tmp_path / "cache"))
-    spec, params = f"lord:demos={demos_dir}", {"model": str(out), "label": "weaver", "k": 2, "steps": 40}
+    spec = f"lord:demos={demos_dir}"
+    params = {"model": str(out), "label": "weaver", "k": 2, "steps": 40, "method": "optimise"}
     d = Demonstrations.load(demos_dir)
     want = embed_demos(model, card, d.select(d.label == "weaver"), k=2, steps=40)
     monkeypatch.setattr(U, "_CODES", {})
@@ -837,6 +838,113 @@ def test_a_new_persons_code_is_computed_once_and_kept_on_disk(trained, demos_dir
     files[0].unlink()
     assert np.array_equal(make_user(spec, params).code, want)
     assert not files[0].exists()
+
+
+def _jitter(r) -> float:
+    """The step-to-step change of the turn deflection (std) of a kinematic rollout: a tremor's signature."""
+    return float(np.std(np.diff(r["j"][:, 1])))
+
+
+def test_a_new_persons_own_head_learns_what_their_code_cannot(trained, demos_dir):
+    """adapt_head: under one person's code, the output layer refitted to another's demonstrations drives
+    like the other. A smooth person's code with a head fitted to the tremor person's 3 demonstrations
+    jitters like the tremor; with the model's own head it does not (nor does adapt_head do nothing)."""
+    from style_models.demos import Demonstrations
+    from style_models.lord import head as H
+    from style_models.lord.features import driver_samples
+    from style_models.lord.user import adapt_head, first_k
+
+    out, model, card = trained
+    d = Demonstrations.load(demos_dir)
+    tremor = d.select((d.label == "tremor") & (d.split == "train"))
+    steady = person_code(model, card, "steady", "test")
+    w, b = adapt_head(model, steady, tremor, k=3)
+    assert w.shape == tuple(model.driver.head.weight.shape) and b.shape == tuple(model.driver.head.bias.shape)
+    assert np.isfinite(w).all() and np.isfinite(b).all()
+    assert not np.array_equal(w, model.driver.head.weight.detach().numpy())
+    # deterministic: the same head again, bit for bit
+    w2, b2 = adapt_head(model, steady, tremor, k=3)
+    assert np.array_equal(w, w2) and np.array_equal(b, b2)
+
+    cfg = model.cfg
+    dw = first_k(tremor, 3).windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
+    x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
+
+    def nll(user):
+        return float(H.nll(torch.from_numpy(user.outputs(x)), torch.from_numpy(target).double(),
+                           torch.from_numpy(prev).double(), cfg.components, cfg.sigma_min).mean())
+
+    plain, own = LordUser(model, card, steady), LordUser(model, card, steady, head=(w, b))
+    assert nll(own) < nll(plain) - 0.5, (nll(own), nll(plain))
+    # in the loop: the tremor's jitter, which the steady code alone does not have
+    syn = np.mean([_jitter(rollout(make_user("synthetic:person=tremor"), seed=s)) for s in (0, 1)])
+    a = np.mean([_jitter(rollout(own, seed=s)) for s in (0, 1)])
+    p = np.mean([_jitter(rollout(plain, seed=s)) for s in (0, 1)])
+    assert a > 2 * p, (a, p, syn)
+    assert 1 / 3 < a / syn < 3, (a, syn)
+    for r in (rollout(own, seed=0),):
+        assert np.all(np.abs(r["j"]) <= 1.0) and np.all(np.isfinite(r["cmd"]))
+
+
+def test_a_user_with_its_own_head_steps_with_the_networks_bits(trained):
+    """A control step of a user with its own head gives the bits of the batched path through that head."""
+    out, model, card = trained
+    code = person_code(model, card, "weaver", "test")
+    rng = np.random.default_rng(1)
+    w = model.driver.head.weight.detach().numpy() + rng.normal(0, 0.05, model.driver.head.weight.shape)
+    b = model.driver.head.bias.detach().numpy() + rng.normal(0, 0.05, model.driver.head.bias.shape)
+    user = LordUser(model, card, code, head=(w.astype(np.float32), b.astype(np.float32)))
+    plain = LordUser(model, card, code)
+    user.reset(K.scenario(), np.random.default_rng(0))
+    plain.reset(K.scenario(), np.random.default_rng(0))
+    for k in range(10):
+        o = K.observation((1.0 + 0.05 * k, 4.0, 0.02 * k), PATH, step=k, velocity=(0.4, 0.1))
+        x = user.features(o)
+        plain.features(o)
+        step = user.outputs(x)
+        with torch.no_grad():
+            consts = user.constants(user._style)
+            want = model.driver.run(model.norm_driver(torch.from_numpy(x)), consts).double().numpy()
+        np.testing.assert_allclose(step, want, rtol=0, atol=1e-5)
+        assert not np.allclose(step, plain.outputs(x), atol=1e-3)  # the head is the user's, not the model's
+
+
+def test_adapt_is_the_default_for_a_new_person_and_cached_beside_the_code(trained, demos_dir, tmp_path,
+                                                                        monkeypatch):
+    """lord:demos= fits its own head by default, under the code method optimise finds; both are cached."""
+    from style_models.lord import user as U
+
+    out, model, card = trained
+    monkeypatch.setenv("SCTEST_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(U, "_CODES", {})
+    spec, params = f"lord:demos={demos_dir}", {"model": str(out), "label": "tremor", "k": 2, "steps": 40,
+                                               "adapt_steps": 50}
+    u = make_user(spec, params)
+    alone = make_user(spec, {**params, "method": "optimise"})
+    assert u.head is not None and alone.head is None
+    assert np.array_equal(u.code, alone.code)  # the same code: the head is fitted under it
+    files = sorted((tmp_path / "cache" / "lord-codes").glob("*.npy"))
+    assert len(files) == 2
+
+    def refuse(*a, **kw):
+        raise AssertionError("adapt_head called although the head is cached")
+
+    monkeypatch.setattr(U, "_CODES", {})
+    monkeypatch.setattr(U, "adapt_head", refuse)
+    again = make_user(spec, params)
+    assert np.array_equal(again.head[0], u.head[0]) and np.array_equal(again.head[1], u.head[1])
+    with pytest.raises(AssertionError, match="cached"):  # another setting is another head
+        make_user(spec, {**params, "adapt_steps": 51})
+
+
+def test_adapt_needs_a_one_trunk_driver(trained_hand, demos_dir):
+    """A path and a hand has no single head: the default falls back to the code alone, adapt asked is refused."""
+    out, model, card = trained_hand
+    spec = f"lord:demos={demos_dir}"
+    u = make_user(spec, {"model": str(out), "label": "tremor", "k": 2, "steps": 20})
+    assert u.head is None
+    with pytest.raises(ConfigError, match="one-trunk driver.*method=optimise"):
+        make_user(spec, {"model": str(out), "label": "tremor", "k": 2, "steps": 20, "method": "adapt"})
 
 
 def test_a_cached_codes_key_covers_the_files_the_embedding_runs(tmp_path, monkeypatch):
