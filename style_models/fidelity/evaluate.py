@@ -582,9 +582,11 @@ def _embed_parallel(specs: list[tuple[str, dict[str, Any]]], jobs: int) -> None:
         return
     # a person's own head is fitted under their optimised code, which it finds (and caches) first: the
     # code-alone users of the same demonstrations need no process of their own
-    adapted = {(p.get("model"), p.get("demos"), p.get("k")) for _, p in specs if p.get("method", "adapt") == "adapt"}
-    specs = [(s, p) for s, p in specs
-             if not (p.get("method") == "optimise" and (p.get("model"), p.get("demos"), p.get("k")) in adapted)]
+    def who(p: dict[str, Any]) -> tuple[Any, ...]:
+        return p.get("model"), p.get("demos"), p.get("k")
+
+    adapted = {who(p) for _, p in specs if p.get("method", "adapt") == "adapt"}
+    specs = [(s, p) for s, p in specs if not (p.get("method") == "optimise" and who(p) in adapted)]
     with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=mp.get_context("spawn")) as ex:
         list(ex.map(_make_one, specs))
 

@@ -142,7 +142,7 @@ class Driver(nn.Module):
         return torch.nn.functional.linear(self.hidden(xs, consts), *consts[2][-1]).view(-1, 2, self.nc)
 
     def hidden(self, xs: torch.Tensor, consts: Consts) -> torch.Tensor:
-        """What the head sees (B, hidden) for inputs joined with their codes: :meth:`run_joined` but its last layer.
+        """What the head sees (B, hidden) for inputs joined with codes: :meth:`run_joined` less the head.
 
         A new person's own head (``user.adapt_head``) is fitted on it.
         """

@@ -282,7 +282,7 @@ class LordUser:
         self.card = card
         self.cfg = model.cfg
         self.code = np.asarray(code, dtype=np.float32)
-        self.head = None if head is None else (np.asarray(head[0], np.float32), np.asarray(head[1], np.float32))
+        self.head = None if head is None else tuple(np.asarray(a, np.float32) for a in head)
         if head is not None and self.cfg.hand_rows:
             raise ValueError("a user's own head needs a one-trunk driver (this model has hand_rows)")
         self._head = None if head is None else tuple(torch.from_numpy(a) for a in self.head)
@@ -319,7 +319,7 @@ class LordUser:
         )
 
     def constants(self, style: Any, frozen: bool = False) -> Any:
-        """``model.drive_constants`` of ``style`` (B or 1, style_dim), with this user's own head if it has one."""
+        """``model.drive_constants`` of ``style`` (B or 1, style_dim), with this user's own head if any."""
         consts = self.model.drive_constants(style, frozen=frozen)
         if self._head is None:
             return consts
@@ -541,8 +541,8 @@ def adapt_head(model: Any, code: np.ndarray, demos: Any, *, k: int = 3, steps: i
 
     cfg = model.cfg
     if cfg.hand_rows:
-        raise ConfigError("method adapt needs a one-trunk driver; this model has a path and a hand (hand_rows "
-                          f"{cfg.hand_rows}): use method=optimise", path="method", value="adapt")
+        raise ConfigError("method adapt needs a one-trunk driver; this model has a path and a hand "
+                          f"(hand_rows {cfg.hand_rows}): use method=optimise", path="method", value="adapt")
     sub = first_k(demos, k)
     dw = sub.windows(cfg.history + 1, 1, form="paper", pad=cfg.history)
     x, prev, target = driver_samples(dw, clearance=cfg.clearance, optional=cfg.clearance_optional)
@@ -612,7 +612,7 @@ def _floor(asked: bool | float, measured: Any) -> float | None:
 
 def _new_code(model: Any, card: dict[str, Any], model_dir: Path, path: str, demos: Any, p: LordParams,
               method: str) -> np.ndarray:
-    """A new person's code by ``method`` (``optimise`` or ``encoder``): once per process, from the disk cache."""
+    """A new person's code by ``method`` (``optimise`` or ``encoder``), once a process (the disk cache)."""
     key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, method, p.steps, p.prior)
     if key not in _CODES:
         from style_models.lord import codecache
@@ -627,7 +627,7 @@ def _new_code(model: Any, card: dict[str, Any], model_dir: Path, path: str, demo
 
 def _new_head(model: Any, model_dir: Path, path: str, demos: Any, p: LordParams,
               code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A new person's own output layer (:func:`adapt_head`) under ``code``: once per process, from the disk cache."""
+    """A new person's own output layer (:func:`adapt_head`) under ``code``, once a process (disk cache)."""
     key = (id(model), str(Path(path).resolve()), demos.content_hash(), p.k, "adapt", p.steps, p.prior,
            p.adapt_steps)
     if key not in _CODES:
@@ -635,7 +635,8 @@ def _new_head(model: Any, model_dir: Path, path: str, demos: Any, p: LordParams,
         from style_models.lord.checkpoint import WEIGHTS
 
         w = model.driver.head.weight
-        settings = {"k": p.k, "method": "adapt", "steps": p.steps, "prior": p.prior, "adapt_steps": p.adapt_steps}
+        settings = {"k": p.k, "method": "adapt", "steps": p.steps, "prior": p.prior,
+                    "adapt_steps": p.adapt_steps}
         disk_key = codecache.code_key(model_dir / WEIGHTS, key[2], **settings, embed_source=EMBED_SOURCE)
 
         def compute() -> np.ndarray:
@@ -673,11 +674,12 @@ def make_lord(rest: str, params: Mapping[str, Any] | None = None) -> LordUser:
         if p.method == "adapt" and model.cfg.hand_rows and "method" not in p.model_fields_set:
             p = p.model_copy(update={"method": "optimise"})  # no single head to refit: the code alone
         if p.method == "adapt" and model.cfg.hand_rows:
-            raise ConfigError(f"method adapt needs a one-trunk driver; the model {p.model or DEFAULT_MODEL} has "
-                              f"a path and a hand (hand_rows {model.cfg.hand_rows}): use method=optimise",
+            raise ConfigError(f"method adapt needs a one-trunk driver; the model {p.model or DEFAULT_MODEL} "
+                              f"has a path and a hand (hand_rows {model.cfg.hand_rows}): use method=optimise",
                               path=f"{where}.method", value="adapt")
         weights = Path(p.model or DEFAULT_MODEL)
-        code = _new_code(model, card, weights, path, demos, p, "encoder" if p.method == "encoder" else "optimise")
+        by = "encoder" if p.method == "encoder" else "optimise"
+        code = _new_code(model, card, weights, path, demos, p, by)
         own = _new_head(model, weights, path, demos, p, code) if p.method == "adapt" else None
         floor = _floor(floored, lambda: speed_floor(first_k(demos, p.k)))
         return LordUser(model, card, code, label=rest, temperature=p.temperature,

@@ -938,7 +938,7 @@ def test_adapt_is_the_default_for_a_new_person_and_cached_beside_the_code(traine
 
 
 def test_adapt_needs_a_one_trunk_driver(trained_hand, demos_dir):
-    """A path and a hand has no single head: the default falls back to the code alone, adapt asked is refused."""
+    """A path and a hand has no single head: the default is the code alone there, adapt asked is refused."""
     out, model, card = trained_hand
     spec = f"lord:demos={demos_dir}"
     u = make_user(spec, {"model": str(out), "label": "tremor", "k": 2, "steps": 20})
