@@ -49,7 +49,7 @@ def inference(model_dir: str | None, n: int) -> dict:
     import torch
 
     from harness.registry import make_user
-    from style_models.lord.user import DEFAULT_MODEL, PRIOR, embed_demos, load_cached
+    from style_models.lord.user import DEFAULT_MODEL, PRIOR, LordUser, adapt_head, embed_demos, load_cached
 
     model, card = load_cached(model_dir)
     person = card["persons"][0]
@@ -126,8 +126,24 @@ def inference(model_dir: str | None, n: int) -> dict:
         out["embed_prior"] = PRIOR
         for key, prior in (("embed_k3_s_no_prior", 0.0), ("embed_k3_s", PRIOR)):
             t0 = time.perf_counter()
-            embed_demos(model, card, d, k=3, prior=prior)
+            code = embed_demos(model, card, d, k=3, prior=prior)
             out[key] = time.perf_counter() - t0
+        if not model.cfg.hand_rows:  # the person's own head (method adapt, the default), under that code
+            t0 = time.perf_counter()
+            own = adapt_head(model, code, d, k=3)
+            out["adapt_k3_s"] = time.perf_counter() - t0
+            # a control step with its own head against the model's, interleaved in rounds: the same operations
+            pair = {"own_head": LordUser(model, card, code, head=own),
+                    "model_head": LordUser(model, card, code)}
+            times = {k: [] for k in pair}
+            for _ in range(5):
+                for k, u in pair.items():
+                    u.reset(K.scenario(), np.random.default_rng(0))
+                    it = iter(obs * 3)
+                    times[k].append(_time(lambda u=u, it=it: u.act(next(it)), max(40, n // 5)))
+            out["act_own_head_ms"] = 1e3 * float(np.median(times["own_head"]))
+            out["act_model_head_ms"] = 1e3 * float(np.median(times["model_head"]))
+            out["own_vs_model_head"] = out["act_own_head_ms"] / out["act_model_head_ms"]
     return out
 
 
@@ -261,6 +277,12 @@ def main() -> int:
                         f"{inf['embed_person']}): {p1:.2f} s with the pull toward the trained codes "
                         f"(`prior` {inf['embed_prior']:g}), {p0:.2f} s without ({p1 / p0:.2f}x; the pull "
                         "adds one distance to each trained code a step); once per user, cached."]
+        if "adapt_k3_s" in inf:
+            lines[-1:-1] = ["", f"Their own head (`method: adapt`, the default; 600 full-batch steps on the "
+                            f"3 demonstrations): {inf['adapt_k3_s']:.2f} s more, once per user, cached. A "
+                            f"control step with it: {inf['act_own_head_ms']:.3f} ms against "
+                            f"{inf['act_model_head_ms']:.3f} ms with the model's head "
+                            f"({inf['own_vs_model_head']:.2f}x; the same operations, other weights)."]
     from doc_section import write_section
 
     write_section("LORD", lines[2:])

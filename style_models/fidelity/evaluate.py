@@ -948,8 +948,8 @@ def evaluate(
         for u in unseen:
             for k in ks:
                 d, n = fs_dirs[(u, k)]
-                codes[f"lord@k{k}:{u}"] = np.asarray(
-                    make_user(f"lord:demos={d}", {**mp, "k": n}).code
+                codes[f"lord@k{k}:{u}"] = np.asarray(  # the code alone: the same code, no head to fit
+                    make_user(f"lord:demos={d}", {**mp, "k": n, "method": "optimise"}).code
                 ).tolist()
         mres["codes"] = codes
         # teacher-forced on the held-out windows (one-step error, style-swap effect) and the pre-recorded
