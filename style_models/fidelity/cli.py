@@ -159,7 +159,7 @@ def cmd_check_person(args: argparse.Namespace) -> int:
         label=args.label,
         ks=_ints(args.k, "--k"),
         seeds=args.seeds,
-        methods=[m.strip() for m in args.methods.split(",") if m.strip()],
+        methods=[m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None,
         compare=[p.strip() for p in args.compare.split(",") if p.strip()] if args.compare else None,
         window=args.window,
         jobs=args.jobs,
@@ -192,9 +192,9 @@ def add_check_person(sub: Any) -> None:
     p.add_argument("--label", help="the person, when --demos holds several")
     p.add_argument("--k", default="1,3", help="train recordings the code is found from (default 1,3)")
     p.add_argument("--seeds", type=int, default=2, help="drives of each held-out scene per row (default 2)")
-    p.add_argument("--methods", default="adapt,optimise,encoder", help="how the twin is found, comma-"
-                   "separated: adapt (the code and its own output layer; rows lord@k), optimise (the code "
-                   "alone; lord-opt@k), encoder (lord-enc@k); default all three")
+    p.add_argument("--methods", help="how the twin is found, comma-separated: adapt (the code and its own "
+                   "output layer; rows lord@k), optimise (the code alone; lord-opt@k), encoder (lord-enc@k); "
+                   "default all three (adapt left out for a model with a path and a hand)")
     p.add_argument("--compare", help="comma-separated built-in persons to compare with (default: the model's "
                    "synthetic trained persons)")
     p.add_argument("--window", type=int, default=64,

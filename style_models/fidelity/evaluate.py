@@ -13,7 +13,9 @@ Steps (each MODEL directory is one training seed):
    scenes at other seeds, through the same figures (the generator's own
    seed-to-seed variation);
 3. per model: the rows ``lord:<p>`` (each trained person), ``lord@k<K>:<u>``
-   (each unseen person from K of their demonstrations, K in ``ks``),
+   (each unseen person from K of their demonstrations, K in ``ks``, as the
+   default ``lord:demos`` user: a code and its own head) and
+   ``lord-opt@k<K>:<u>`` (the code alone),
    optionally ``lord-paper:<p>``, and the same for the baselines
    ``bc`` and ``cvae`` (trained here with the model's seed and driver
    capacity) drive every held-out scene for ``seeds`` seeds in pybullet;

@@ -162,7 +162,7 @@ def check_person(
     label: str | None = None,
     ks: Sequence[int] = (1, 3),
     seeds: int = 2,
-    methods: Sequence[str] = METHODS,
+    methods: Sequence[str] | None = None,
     compare: Sequence[str] | None = None,
     window: int = 64,
     jobs: int = 1,
@@ -170,6 +170,9 @@ def check_person(
     stream: IO[str] | None = sys.stderr,
 ) -> dict[str, Any]:
     """Run the check (see the module docstring); returns what ``person.json`` holds.
+
+    ``methods``: of :data:`METHODS`; default all three (``adapt`` left out for a model with a path and
+    a hand, which has no single head to refit).
 
     Raises:
         DataError: a missing or malformed model or dataset, recordings the simulator cannot drive.
@@ -200,12 +203,20 @@ def check_person(
     if window < 8:
         raise ConfigError("windows that short show no style", path="--window", value=window,
                           expected=">= 8 frames (default 64)")
+    asked = methods is not None
+    methods = list(METHODS if methods is None else methods)
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise ConfigError(
             f"unknown method(s) {bad}", path="--methods", value=list(methods), expected=", ".join(METHODS)
         )
     mdl, card = load_model(model)
+    if mdl.cfg.hand_rows and "adapt" in methods:
+        if asked:
+            raise ConfigError(f"method adapt needs a one-trunk driver; {model} has a path and a hand "
+                              f"(hand_rows {mdl.cfg.hand_rows})", path="--methods", value=",".join(methods),
+                              expected="optimise, encoder")
+        methods.remove("adapt")
     if not demos_path.exists():
         raise DataError(f"{demos_path}: no such demonstrations directory")
     demos = Demonstrations.load(demos_path)
@@ -300,7 +311,7 @@ def check_person(
     )
     timings["reference_s"] = time.perf_counter() - t0
 
-    # ---- the twins: a code from the first K train recordings, each method
+    # ---- the twins: from the first K train recordings, each method
     t0 = time.perf_counter()
     users = []
     for k in ks:
@@ -444,7 +455,7 @@ def markdown(res: dict[str, Any]) -> str:
         f"Model `{c['model']}`; recordings `{c['demos']}` (content hash "
         f"`{res['dataset']['content_hash'][:12]}...`): "
         f"{res['dataset']['train']} train, {res['dataset']['held_out']} held out. The simulated {label} "
-        "(`lord:demos=...`, its code from the first K train recordings) drove each held-out "
+        "(`lord:demos=...`, from the first K train recordings) drove each held-out "
         "recording's scene "
         f"{c['seeds']} time(s); compared with {label}'s held-out recordings and with the comparison persons "
         f"({', '.join(res['compared_with'])}) recorded on the same scenes.",

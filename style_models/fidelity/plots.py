@@ -118,7 +118,7 @@ def spectra(result: dict[str, Any], ref: Any, gen: Any, ceiling: Any, out: Path)
             ff, s = turn_rate_spectrum(ceiling.select(ceiling.label == f"synthetic:{p}"))
             ax.semilogy(ff[m], s[m], color=COLORS["ceiling"], lw=0.8, label="synthetic, other seeds")
         tail = f"@k{max(ks)}:{p}" if p in result["persons"]["unseen"] else f":{p}"
-        for system in ("lord", "lord-paper", "bc", "cvae"):
+        for system in ("lord", "lord-opt", "lord-paper", "bc", "cvae"):
             row = system + tail
             if np.any(gen.label == row):
                 ff, s = turn_rate_spectrum(gen.select(gen.label == row))

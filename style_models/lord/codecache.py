@@ -1,4 +1,4 @@
-"""A disk cache of new persons' style codes (``lord:demos=PATH``), shared by every process.
+"""A disk cache of new persons' style codes and own heads (``lord:demos=PATH``), shared by every process.
 
 Finding a new person's code takes seconds (``user.embed_demos``: 2-5 s at
 K = 1-10 on one thread), and every process that makes the user needs it:
@@ -12,7 +12,10 @@ kept on disk under
 where ``key`` is the SHA-256 of the weights file's bytes, the demonstrations'
 content hash, ``k``, ``method``, ``steps``, ``prior``, a digest of
 ``embed_demos``'s source and :data:`EMBED_VERSION` (bump it when something
-``embed_demos`` calls changes what it computes). ``SCTEST_CACHE=off`` turns the cache off. A file
+``embed_demos`` calls changes what it computes). A new person's own head
+(``user.adapt_head``, ``method: adapt``) lies there too, flat (weight then
+bias), under a key that adds ``adapt_steps``, its rate and pull and a
+digest of ``adapt_head``'s source. ``SCTEST_CACHE=off`` turns the cache off. A file
 that cannot be read back as a finite code of the model's size is computed
 again and replaced; a directory that cannot be written is skipped with one
 warning (the code is then computed in every process, as without a cache).

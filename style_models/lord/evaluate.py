@@ -6,7 +6,8 @@ previous deflection, and the style-swap effect (how much worse the
 driver's likelihood of a person's commands gets under another person's code).
 
 In the loop (``in_loop_figures``): every LORD user (each trained person;
-each unseen person from K demonstrations, by optimisation and by the style
+each unseen person from K demonstrations, by the default ``adapt`` (the
+optimised code and its own head), by the code alone and by the style
 encoder; optionally the paper's form) drives every held-out scene with the
 same recorder as the demonstrations (``style_models.recording``), for
 ``eval_seeds`` seeds. Its windows are then compared with the synthetic

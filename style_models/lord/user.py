@@ -282,9 +282,14 @@ class LordUser:
         self.card = card
         self.cfg = model.cfg
         self.code = np.asarray(code, dtype=np.float32)
-        self.head = None if head is None else tuple(np.asarray(a, np.float32) for a in head)
-        if head is not None and self.cfg.hand_rows:
-            raise ValueError("a user's own head needs a one-trunk driver (this model has hand_rows)")
+        self.head = None if head is None else tuple(np.array(a, np.float32) for a in head)  # its own copy
+        if head is not None:
+            if self.cfg.hand_rows:
+                raise ValueError("a user's own head needs a one-trunk driver (this model has hand_rows)")
+            want = (tuple(model.driver.head.weight.shape), tuple(model.driver.head.bias.shape))
+            if tuple(a.shape for a in self.head) != want:
+                raise ValueError(f"a head of shapes {[a.shape for a in self.head]} for a driver whose head is "
+                                 f"{list(want)}")
         self._head = None if head is None else tuple(torch.from_numpy(a) for a in self.head)
         self.label = label
         self.temperature = float(temperature)
@@ -593,11 +598,14 @@ def _source_digest(fns: tuple[Any, ...], files: tuple[str, ...] = ()) -> str:
     return h.hexdigest()[:16]
 
 
-#: The functions of this file ``embed_demos`` and ``adapt_head`` run (themselves included).
-EMBED_FUNCTIONS = (embed_demos, adapt_head, first_k, prior_weight)
+#: The functions of this file ``embed_demos`` runs (itself included).
+EMBED_FUNCTIONS = (embed_demos, first_k, prior_weight)
 #: Part of a cached code's key (``codecache``): an edit of :data:`EMBED_FUNCTIONS` or of :data:`EMBED_FILES`
 #: never gets an old code.
 EMBED_SOURCE = _source_digest(EMBED_FUNCTIONS, EMBED_FILES)
+#: The same for a new person's own head (:func:`adapt_head`; its key has :data:`EMBED_SOURCE` too, for the
+#: code it is fitted under, and the values of :data:`ADAPT_LR` and :data:`ADAPT_L2`).
+ADAPT_SOURCE = _source_digest((adapt_head, first_k), EMBED_FILES)
 
 
 # --------------------------------------------------------------------------- registry factories
@@ -636,8 +644,9 @@ def _new_head(model: Any, model_dir: Path, path: str, demos: Any, p: LordParams,
 
         w = model.driver.head.weight
         settings = {"k": p.k, "method": "adapt", "steps": p.steps, "prior": p.prior,
-                    "adapt_steps": p.adapt_steps}
-        disk_key = codecache.code_key(model_dir / WEIGHTS, key[2], **settings, embed_source=EMBED_SOURCE)
+                    "adapt_steps": p.adapt_steps, "adapt_lr": ADAPT_LR, "adapt_l2": ADAPT_L2}
+        disk_key = codecache.code_key(model_dir / WEIGHTS, key[2], **settings, embed_source=EMBED_SOURCE,
+                                      adapt_source=ADAPT_SOURCE)
 
         def compute() -> np.ndarray:
             hw, hb = adapt_head(model, code, demos, k=p.k, steps=p.adapt_steps)

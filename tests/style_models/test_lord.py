@@ -905,7 +905,7 @@ def test_a_user_with_its_own_head_steps_with_the_networks_bits(trained):
         with torch.no_grad():
             consts = user.constants(user._style)
             want = model.driver.run(model.norm_driver(torch.from_numpy(x)), consts).double().numpy()
-        np.testing.assert_allclose(step, want, rtol=0, atol=1e-5)
+        assert np.array_equal(step, want), k
         assert not np.allclose(step, plain.outputs(x), atol=1e-3)  # the head is the user's, not the model's
 
 
@@ -929,12 +929,25 @@ def test_adapt_is_the_default_for_a_new_person_and_cached_beside_the_code(traine
     def refuse(*a, **kw):
         raise AssertionError("adapt_head called although the head is cached")
 
+    real = U.adapt_head
     monkeypatch.setattr(U, "_CODES", {})
     monkeypatch.setattr(U, "adapt_head", refuse)
     again = make_user(spec, params)
     assert np.array_equal(again.head[0], u.head[0]) and np.array_equal(again.head[1], u.head[1])
     with pytest.raises(AssertionError, match="cached"):  # another setting is another head
         make_user(spec, {**params, "adapt_steps": 51})
+    # the evaluations' fixed-name wrapper: the same default, and the code alone when asked
+    from style_models.lord.user import FewShotConfig, FewShotLord
+
+    from style_models.demos import Demonstrations
+
+    monkeypatch.setattr(U, "adapt_head", real)
+    d = Demonstrations.load(demos_dir)
+    d.select(d.label == "tremor").save(tmp_path / "tremor")
+    few = FewShotLord(FewShotConfig(model=str(out), demos=str(tmp_path / "tremor"), k=2))
+    assert few.user.head is not None
+    few = FewShotLord(FewShotConfig(model=str(out), demos=str(tmp_path / "tremor"), k=2, method="optimise"))
+    assert few.user.head is None
 
 
 def test_adapt_needs_a_one_trunk_driver(trained_hand, demos_dir):
@@ -943,8 +956,15 @@ def test_adapt_needs_a_one_trunk_driver(trained_hand, demos_dir):
     spec = f"lord:demos={demos_dir}"
     u = make_user(spec, {"model": str(out), "label": "tremor", "k": 2, "steps": 20})
     assert u.head is None
-    with pytest.raises(ConfigError, match="one-trunk driver.*method=optimise"):
+    with pytest.raises(ConfigError, match="one-trunk driver.*method=optimise") as e:
         make_user(spec, {"model": str(out), "label": "tremor", "k": 2, "steps": 20, "method": "adapt"})
+    assert e.value.path == f"{spec}.method"
+    # check-person: adapt asked for on such a model is refused before anything is recorded
+    from style_models.fidelity.person import check_person
+
+    with pytest.raises(ConfigError, match="one-trunk driver") as e:
+        check_person(out, demos_dir, demos_dir.parent / "never", label="tremor", methods=("adapt",), stream=None)
+    assert e.value.path == "--methods" and not (demos_dir.parent / "never").exists()
 
 
 def test_a_cached_codes_key_covers_the_files_the_embedding_runs(tmp_path, monkeypatch):
