@@ -288,8 +288,8 @@ class LordUser:
                 raise ValueError("a user's own head needs a one-trunk driver (this model has hand_rows)")
             want = (tuple(model.driver.head.weight.shape), tuple(model.driver.head.bias.shape))
             if tuple(a.shape for a in self.head) != want:
-                raise ValueError(f"a head of shapes {[a.shape for a in self.head]} for a driver whose head is "
-                                 f"{list(want)}")
+                got = [a.shape for a in self.head]
+                raise ValueError(f"a head of shapes {got} for a driver whose head is {list(want)}")
         self._head = None if head is None else tuple(torch.from_numpy(a) for a in self.head)
         self.label = label
         self.temperature = float(temperature)

@@ -937,9 +937,8 @@ def test_adapt_is_the_default_for_a_new_person_and_cached_beside_the_code(traine
     with pytest.raises(AssertionError, match="cached"):  # another setting is another head
         make_user(spec, {**params, "adapt_steps": 51})
     # the evaluations' fixed-name wrapper: the same default, and the code alone when asked
-    from style_models.lord.user import FewShotConfig, FewShotLord
-
     from style_models.demos import Demonstrations
+    from style_models.lord.user import FewShotConfig, FewShotLord
 
     monkeypatch.setattr(U, "adapt_head", real)
     d = Demonstrations.load(demos_dir)
@@ -963,7 +962,8 @@ def test_adapt_needs_a_one_trunk_driver(trained_hand, demos_dir):
     from style_models.fidelity.person import check_person
 
     with pytest.raises(ConfigError, match="one-trunk driver") as e:
-        check_person(out, demos_dir, demos_dir.parent / "never", label="tremor", methods=("adapt",), stream=None)
+        check_person(out, demos_dir, demos_dir.parent / "never", label="tremor", methods=("adapt",),
+                     stream=None)
     assert e.value.path == "--methods" and not (demos_dir.parent / "never").exists()
 
 
