@@ -9,8 +9,9 @@ Measured in one run, interleaved, on one thread:
   LORD style encoder's width (``gen_hidden``) against the driver's width
   (256) it had before;
 * a new person's ``lord:demos=...`` user (K = 3, the shipped model) made in
-  a fresh process's state with the code cache empty against the same with
-  the code already cached (``style_models.lord.codecache``).
+  a fresh process's state with the code cache empty (the default ``method:
+  adapt``: the code, then the person's own head) against the same with
+  both already cached (``style_models.lord.codecache``).
 
 Writes ``bench/results/fidelity.json`` and the "## evaluate-style" section of
 ``docs/performance.md`` (a rerun replaces that section only).
@@ -170,10 +171,10 @@ def main() -> int:
     ]
     if "few_shot_user" in res:
         f = res["few_shot_user"]
-        lines[-1:-1] = ["", f"A new person's `lord:demos=...` user (K = {f['k']}, {f['person']}): "
-                        f"{f['cold_s']:.2f} s "
-                        f"with the code cache empty, {f['cached_s']:.3f} s with the code cached "
-                        f"({f['cold_s'] / f['cached_s']:.0f}x); every process after the first reads it."]
+        lines[-1:-1] = ["", f"A new person's `lord:demos=...` user (K = {f['k']}, {f['person']}, the default "
+                        f"`method: adapt`: their code, then their own head): {f['cold_s']:.2f} s "
+                        f"with the code cache empty, {f['cached_s']:.3f} s with both cached "
+                        f"({f['cold_s'] / f['cached_s']:.0f}x); every process after the first reads them."]
     from doc_section import write_section
 
     write_section("evaluate-style", lines[2:])

@@ -754,7 +754,7 @@ def test_the_cards_few_shot_figures_do_not_depend_on_where_the_model_lies(traine
     there = _with_card(out, tmp_path / "elsewhere" / "another-name", **few)
     cards = [reevaluate(demos_dir, m, stream=None) for m in (here, there)]
     runs = [Demonstrations.load(m / "in_loop") for m in (here, there)]
-    for label in ("fewshot-opt:tremor", "fewshot-enc:tremor", "lord:weaver"):
+    for label in ("fewshot-adapt:tremor", "fewshot-opt:tremor", "fewshot-enc:tremor", "lord:weaver"):
         a, b = (r.select(r.label == label) for r in runs)
         assert len(a) > 0
         np.testing.assert_array_equal(a.arrays["joystick"], b.arrays["joystick"])
