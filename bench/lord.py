@@ -132,18 +132,19 @@ def inference(model_dir: str | None, n: int) -> dict:
             t0 = time.perf_counter()
             own = adapt_head(model, code, d, k=3)
             out["adapt_k3_s"] = time.perf_counter() - t0
-            # a control step with its own head against the model's, interleaved in rounds: the same operations
+            # the driver at batch 1 with its own head against the model's, interleaved in rounds: the same
+            # operations on other weights (an act would time the draws too, which follow each head's outputs)
             pair = {"own_head": LordUser(model, card, code, head=own),
                     "model_head": LordUser(model, card, code)}
             times = {k: [] for k in pair}
             for _ in range(5):
                 for k, u in pair.items():
                     u.reset(K.scenario(), np.random.default_rng(0))
-                    it = iter(obs * 3)
-                    times[k].append(_time(lambda u=u, it=it: u.act(next(it)), max(40, n // 5)))
-            out["act_own_head_ms"] = 1e3 * float(np.median(times["own_head"]))
-            out["act_model_head_ms"] = 1e3 * float(np.median(times["model_head"]))
-            out["own_vs_model_head"] = out["act_own_head_ms"] / out["act_model_head_ms"]
+                    xs = u.features(obs[0])
+                    times[k].append(_time(lambda u=u, xs=xs: u.outputs(xs), max(40, n // 5)))
+            out["driver_own_head_ms"] = 1e3 * float(np.median(times["own_head"]))
+            out["driver_model_head_ms"] = 1e3 * float(np.median(times["model_head"]))
+            out["own_vs_model_head"] = out["driver_own_head_ms"] / out["driver_model_head_ms"]
     return out
 
 
@@ -279,10 +280,10 @@ def main() -> int:
                         "adds one distance to each trained code a step); once per user, cached."]
         if "adapt_k3_s" in inf:
             lines[-1:-1] = ["", f"Their own head (`method: adapt`, the default; 600 full-batch steps on the "
-                            f"3 demonstrations): {inf['adapt_k3_s']:.2f} s more, once per user, cached. A "
-                            f"control step with it: {inf['act_own_head_ms']:.3f} ms against "
-                            f"{inf['act_model_head_ms']:.3f} ms with the model's head "
-                            f"({inf['own_vs_model_head']:.2f}x; the same operations, other weights)."]
+                            f"3 demonstrations): {inf['adapt_k3_s']:.2f} s more, once per user, cached. The "
+                            f"driver network at batch 1 with it: {inf['driver_own_head_ms']:.3f} ms against "
+                            f"{inf['driver_model_head_ms']:.3f} ms with the model's head, interleaved "
+                            f"({inf['own_vs_model_head']:.2f}x; the same operations on other weights)."]
     from doc_section import write_section
 
     write_section("LORD", lines[2:])
