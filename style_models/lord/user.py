@@ -343,9 +343,7 @@ class LordUser:
                 return self.model.driver.step(self._step_in(x), self._consts).numpy().astype(np.float64)
         with torch.no_grad():
             s = self._style if style is None else style
-            xn = self.model.norm_driver(torch.from_numpy(x))
-            if self._head is None:
-                return self.model.drive(xn, s.expand(len(x), -1)).double().numpy()
+            xn = self.model.norm_driver(torch.from_numpy(x))  # model.drive's path, with this user's head
             return self.model.driver.run(xn, self.constants(s.expand(len(x), -1))).double().numpy()
 
     def act(self, obs: Observation) -> Command:
